@@ -10,6 +10,7 @@ resume: true
 # Every one of these arrays a sample holds is one training example (objects and hands mixed
 # uniformly: a grasp dataset gives half hands).
 sdf_keys: [object_sdf, hand_sdf]
+precision: bf16       # bfloat16 autocast: ~3× faster on this AMX CPU (models/precision.py)
 data:
   # `physgen data generate` folders: pretraining renders and grasp scenes (train split);
   # held-out objects for validation and the IoU figure.
@@ -40,3 +41,4 @@ loss:
   normal: 0.1
   kl: 1.0e-6
   band_voxels: 2.0
+  truncation_voxels: 4.0   # clamped L1 + eikonal within |S| < 4 voxels (see models/vae_loss.py)

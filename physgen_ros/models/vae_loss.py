@@ -5,8 +5,14 @@ applied without padding, so they exist only on the interior: the one-voxel rim i
 the paper does to avoid padding artefacts. SDFs are in normalised grid units and the stencil
 divides by the voxel size h = 2/R, so an exact SDF has ‖∇S‖ = 1.
 
-No truncation: the targets are full-grid SDFs (distances everywhere), as the data engine
-stores them.
+Truncation (``truncation_voxels`` = δ/h, 0 turns it off): the data engine stores full-grid
+SDFs, but the objects fill ~2 % of the grid, so an untruncated L1 spends the model's capacity on
+the far field while the occupancy (and every physics term: L_NI saturates at τ = 0.1, L_C looks
+at the surface) depends only on the band near the surface. With δ > 0 the L1 compares
+``clamp(Ŝ, −δ, δ)`` with ``clamp(S, −δ, δ)`` (DeepSDF's clamped L1: the sign is still enforced
+everywhere, distances only within δ) and the eikonal term is taken where |S| < δ, the only
+place the truncated target is a distance field. The shipped `small` preset uses δ = 4 voxels
+(0.125 in grid units, above τ = 0.1 so interior saturation is unaffected).
 """
 
 from __future__ import annotations
@@ -26,6 +32,14 @@ class VAELossConfig:
     normal: float = 0.1
     kl: float = 1e-6
     band_voxels: float = 2.0
+    truncation_voxels: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.truncation_voxels < 0 or self.band_voxels <= 0:
+            raise ValueError(
+                f"band_voxels must be > 0 and truncation_voxels ≥ 0, got {self.band_voxels}, "
+                f"{self.truncation_voxels}"
+            )
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -63,10 +77,22 @@ def interior(x: torch.Tensor) -> torch.Tensor:
     return x[..., 1:-1, 1:-1, 1:-1]
 
 
-def eikonal_loss(pred: torch.Tensor) -> torch.Tensor:
-    """Eq. (eikonal_loss): mean over interior voxels of (‖∇Ŝ‖ − 1)²."""
-    g = sdf_gradient(pred)
-    return ((g.norm(dim=1) - 1.0) ** 2).mean()
+def eikonal_loss(pred: torch.Tensor, where: torch.Tensor | None = None) -> torch.Tensor:
+    """Eq. (eikonal_loss): mean over interior voxels of (‖∇Ŝ‖ − 1)², or over the interior
+    voxels where the boolean ``(N, R-2, R-2, R-2)`` mask ``where`` holds."""
+    err = (sdf_gradient(pred).norm(dim=1) - 1.0) ** 2
+    if where is None:
+        return err.mean()
+    if not where.any():
+        return pred.sum() * 0.0
+    return err[where].mean()
+
+
+def truncated_l1(pred: torch.Tensor, target: torch.Tensor, delta: float) -> torch.Tensor:
+    """Mean |clamp(Ŝ, −δ, δ) − clamp(S, −δ, δ)|; plain L1 when ``delta`` is 0."""
+    if delta <= 0:
+        return (pred - target).abs().mean()
+    return (pred.clamp(-delta, delta) - target.clamp(-delta, delta)).abs().mean()
 
 
 def normal_loss(pred: torch.Tensor, target: torch.Tensor, band_voxels: float = 2.0) -> torch.Tensor:
@@ -95,9 +121,11 @@ def vae_loss(
     """Eq. (total_geom_vae); returns the total and its terms (floats, for logging)."""
     if pred.shape != target.shape:
         raise ValueError(f"prediction {tuple(pred.shape)} and target {tuple(target.shape)} differ")
+    delta = cfg.truncation_voxels * 2.0 / target.shape[-1]
+    where = interior(target).abs()[:, 0] < delta if delta > 0 else None
     terms = {
-        "l1": (pred - target).abs().mean(),
-        "eikonal": eikonal_loss(pred),
+        "l1": truncated_l1(pred, target, delta),
+        "eikonal": eikonal_loss(pred, where),
         "normal": normal_loss(pred, target, cfg.band_voxels),
         "kl": kl_loss(mean, logvar),
     }

@@ -75,6 +75,7 @@ from physgen_ros.models.flow_matching import (
     flow_loss,
     training_pair,
 )
+from physgen_ros.models.precision import autocast, check_precision
 from physgen_ros.models.vae import StructureVAE
 from physgen_ros.physics import (
     DEFAULT_TAU,
@@ -107,7 +108,8 @@ def _replace_set(cfg: Any, spec: Any, skip: tuple[str, ...] = ()) -> Any:
     edits = {
         f.name: getattr(spec, f.name)
         for f in dataclasses.fields(spec)
-        if f.name not in skip and getattr(spec, f.name) is not None
+        if f.name not in skip
+        and getattr(spec, f.name) is not None
         and not dataclasses.is_dataclass(getattr(spec, f.name))
     }
     return dataclasses.replace(cfg, **edits)
@@ -197,8 +199,10 @@ class FlowDataConfig(DataConfig):
 
     def pairs(self) -> list[tuple[str, str]]:
         """Every (dataset folder, latent folder), train then val."""
-        return [*zip(self.train, self.train_latents, strict=True),
-                *zip(self.val, self.val_latents, strict=True)]
+        return [
+            *zip(self.train, self.train_latents, strict=True),
+            *zip(self.val, self.val_latents, strict=True),
+        ]
 
 
 @dataclass(frozen=True)
@@ -259,6 +263,7 @@ class FlowTrainConfig:
     vae: str = "runs/vae_small/model"
     init_from: str | None = None
     pretrain_masks: bool = True
+    precision: str = "fp32"  # fp32 | bf16 (autocast; see models/precision.py)
     data: FlowDataConfig = field(default_factory=FlowDataConfig)
     optim: OptimConfig = field(default_factory=OptimConfig)
     schedule: ScheduleConfig = field(default_factory=ScheduleConfig)
@@ -267,6 +272,7 @@ class FlowTrainConfig:
 
     def __post_init__(self) -> None:
         check_device(self.device)
+        check_precision(self.precision)
         if self.stage not in STAGES:
             raise ValueError(f"stage must be one of {STAGES}, got {self.stage!r}")
         if self.ablation is not None and self.ablation not in ABLATIONS:
@@ -351,14 +357,17 @@ class FlowExamples(Dataset):
         self.stage, self.resolution, self.canvas = stage, int(resolution), int(canvas)
         self.with_hand_sdf, self.masks = bool(hand_sdf), bool(masks)
         self.sets = [ShardedDataset(r) for r in roots]
-        self.latents = [check_latents(lr, ds, vae_id) for lr, ds in zip(latent_roots, self.sets,
-                                                                         strict=True)]
+        self.latents = [
+            check_latents(lr, ds, vae_id) for lr, ds in zip(latent_roots, self.sets, strict=True)
+        ]
         if stage == "finetune":
             for ds in self.sets:
                 other = sum(ds.metadata(i).get("kind") != "grasp" for i in range(len(ds)))
                 if other:
-                    raise ValueError(f"{ds.root}: {other} of {len(ds)} samples are not grasp "
-                                     "scenes; finetuning needs hands and contacts")
+                    raise ValueError(
+                        f"{ds.root}: {other} of {len(ds)} samples are not grasp "
+                        "scenes; finetuning needs hands and contacts"
+                    )
         self.index = [(d, i) for d, ds in enumerate(self.sets) for i in range(len(ds))]
 
     def __len__(self) -> int:
@@ -422,9 +431,11 @@ class FlowObjective(nn.Module):
         loss: FlowLossConfig,
         physics: bool,
         start_update: int = 0,
+        precision: str = "fp32",
     ) -> None:
         super().__init__()
         self.model = model
+        self.precision = check_precision(precision)
         # the frozen VAE is not a submodule: not trained, not in DDP's parameter set
         self.__dict__["vae"] = vae.eval().requires_grad_(False)
         self.loss_cfg = loss
@@ -438,15 +449,16 @@ class FlowObjective(nn.Module):
             raise ValueError("FlowObjective needs an explicit torch.Generator (seeded)")
         cfg = self.loss_cfg
         x0 = batch["x0"]  # (N, C, r, r, r)
-        x_t, t, target, _ = training_pair(x0, generator, cfg.sigma_min, cfg.time_mean,
-                                          cfg.time_std)
-        cond = self.model.encode(
-            batch["image"],
-            batch.get("object_mask"),
-            batch.get("hand_mask"),
-            batch.get("hand_latent"),
-            batch.get("touch"),
-        )
+        x_t, t, target, _ = training_pair(x0, generator, cfg.sigma_min, cfg.time_mean, cfg.time_std)
+        amp = autocast(self.precision, x0.device)  # model forwards only; losses in float32
+        with amp:
+            cond = self.model.encode(
+                batch["image"],
+                batch.get("object_mask"),
+                batch.get("hand_mask"),
+                batch.get("hand_latent"),
+                batch.get("touch"),
+            )
         keep = torch.ones_like(t)
         if self.training and cfg.p_uncond > 0.0:
             dropped_cond = drop_condition(cond, generator, cfg.p_uncond)
@@ -456,15 +468,20 @@ class FlowObjective(nn.Module):
             ).any(1)
             keep = (~dropped).to(t.dtype)
             cond = dropped_cond
-        v = self.model.velocity(x_t, t, cond)  # (N, C, r, r, r)
+        with amp:
+            v = self.model.velocity(x_t, t, cond).float()  # (N, C, r, r, r)
         fm = flow_loss(v, target)
         terms: dict[str, float] = {"fm": float(fm.detach())}
         loss = fm
         if self.physics:
-            lam_ni = (ni_weight(cfg.lambda_ni, cfg.ni_warmup, self.updates)
-                      if self.training else cfg.lambda_ni)
+            lam_ni = (
+                ni_weight(cfg.lambda_ni, cfg.ni_warmup, self.updates)
+                if self.training
+                else cfg.lambda_ni
+            )
             x0_hat = estimate_x0(x_t, v, t, cfg.sigma_min)  # gradients flow through v
-            sdf = self.vae.decode(x0_hat)  # (N, 1, R, R, R), frozen decoder
+            with amp:
+                sdf = self.vae.decode(x0_hat).float()  # (N, 1, R, R, R), frozen decoder
             if cfg.hand_sdf == "stored":
                 hand_sdf = batch["hand_sdf"]
             else:
@@ -474,8 +491,9 @@ class FlowObjective(nn.Module):
             ni = time_weighted_mean(keep * ni_loss_per_sample(sdf, hand_sdf, cfg.tau), t)
             contact = time_weighted_mean(keep * contact_loss_per_sample(sdf, contacts), t)
             loss = loss + lam_ni * ni + cfg.lambda_c * contact
-            terms.update(ni=float(ni.detach()), contact=float(contact.detach()),
-                         lambda_ni=float(lam_ni))
+            terms.update(
+                ni=float(ni.detach()), contact=float(contact.detach()), lambda_ni=float(lam_ni)
+            )
         if self.training:
             self.updates += 1
         return loss, terms
@@ -533,8 +551,16 @@ def train_flow(cfg: FlowTrainConfig, dist_info: DistInfo) -> tuple[FitResult, di
     need_hand_sdf = cfg.physics and cfg.loss.hand_sdf == "stored"
 
     def examples(roots: Sequence[str], latents: Sequence[str]) -> FlowExamples:
-        return FlowExamples(roots, latents, vae_id, cfg.stage, vae.cfg.resolution,
-                            model.cfg.image.canvas, need_hand_sdf, cfg.pretrain_masks)
+        return FlowExamples(
+            roots,
+            latents,
+            vae_id,
+            cfg.stage,
+            vae.cfg.resolution,
+            model.cfg.image.canvas,
+            need_hand_sdf,
+            cfg.pretrain_masks,
+        )
 
     train_set = examples(cfg.data.train, cfg.data.train_latents)
     val_set = examples(cfg.data.val, cfg.data.val_latents) if cfg.data.val else None
@@ -542,7 +568,7 @@ def train_flow(cfg: FlowTrainConfig, dist_info: DistInfo) -> tuple[FitResult, di
     start = _start_update(cfg)
 
     def make_objective(m: nn.Module) -> FlowObjective:
-        return FlowObjective(m, vae, cfg.loss, cfg.physics, start)
+        return FlowObjective(m, vae, cfg.loss, cfg.physics, start, cfg.precision)
 
     result = fit(cfg, model, make_objective, train_set, val_set, dist_info)
     info = {
@@ -570,7 +596,9 @@ def encode_main(cfg: FlowTrainConfig) -> dict:
     """Encode (or finish encoding) the latents of every dataset folder of ``cfg`` with
     ``cfg.vae``; one process. Returns ``{"vae", "folders": [per-folder summaries]}``."""
     results = [
-        encode_latents(src, lat, cfg.vae, cfg.data.encode_batch_size, cfg.device)
+        encode_latents(
+            src, lat, cfg.vae, cfg.data.encode_batch_size, cfg.device, precision=cfg.precision
+        )
         for src, lat in cfg.data.pairs()
     ]
     summary = {"vae": cfg.vae, "folders": results}
@@ -583,8 +611,11 @@ def _parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         prog="python -m physgen_ros.train.flow", description=__doc__.split("\n")[0]
     )
     parser.add_argument("--config", help="YAML or JSON experiment config")
-    parser.add_argument("--encode", action="store_true",
-                        help="encode the config's latent folders instead of training")
+    parser.add_argument(
+        "--encode",
+        action="store_true",
+        help="encode the config's latent folders instead of training",
+    )
     parser.add_argument("overrides", nargs="*", help="dotted overrides, e.g. optim.lr=3e-4")
     return parser.parse_args(argv)
 

@@ -47,6 +47,7 @@ from physgen_ros.data.storage import (
     write_shard,
 )
 from physgen_ros.models.checkpoint import load_checkpoint, read_checkpoint_config
+from physgen_ros.models.precision import autocast
 from physgen_ros.models.vae import StructureVAE
 
 LATENTS_KIND = "latents"
@@ -114,12 +115,19 @@ def _check_header(root: Path, header: dict[str, Any], vae: dict[str, Any]) -> No
     old = header["vae"]
     if old.get("sha256") != vae["sha256"]:
         raise ValueError(
-            _stale_message(root, old.get("sha256", "?"), vae["sha256"], old.get("checkpoint", "?"),
-                           vae["checkpoint"])
+            _stale_message(
+                root,
+                old.get("sha256", "?"),
+                vae["sha256"],
+                old.get("checkpoint", "?"),
+                vae["checkpoint"],
+            )
         )
     if header.get("keys") != LATENT_KEYS or header.get("dtype") != LATENT_DTYPE:
-        raise ValueError(f"{root}: written with keys {header.get('keys')} / dtype "
-                         f"{header.get('dtype')}, this code uses {LATENT_KEYS} / {LATENT_DTYPE}")
+        raise ValueError(
+            f"{root}: written with keys {header.get('keys')} / dtype "
+            f"{header.get('dtype')}, this code uses {LATENT_KEYS} / {LATENT_DTYPE}"
+        )
 
 
 def _source_shards(source: Path) -> list[int]:
@@ -132,20 +140,25 @@ def _to_resolution(grids: np.ndarray, resolution: int, where: str) -> torch.Tens
     """Stored ``(N, r, r, r)`` grids → ``(N, 1, R, R, R)`` float32, average-pooled by r / R."""
     r = grids.shape[-1]
     if grids.ndim != 4 or len(set(grids.shape[1:])) != 1 or r % resolution:
-        raise ValueError(f"{where}: grids of shape {grids.shape[1:]} are not cubes whose side is "
-                         f"a multiple of the VAE resolution {resolution}")
+        raise ValueError(
+            f"{where}: grids of shape {grids.shape[1:]} are not cubes whose side is "
+            f"a multiple of the VAE resolution {resolution}"
+        )
     x = torch.from_numpy(grids.astype(np.float32))[:, None]
     return F.avg_pool3d(x, r // resolution) if r != resolution else x
 
 
 @torch.no_grad()
-def _encode(vae: StructureVAE, grids: list[np.ndarray], batch_size: int, where: str
-            ) -> list[np.ndarray]:
+def _encode(
+    vae: StructureVAE, grids: list[np.ndarray], batch_size: int, where: str, precision: str = "fp32"
+) -> list[np.ndarray]:
     device = next(vae.parameters()).device
     out: list[np.ndarray] = []
     for i in range(0, len(grids), batch_size):
         x = _to_resolution(np.stack(grids[i : i + batch_size]), vae.cfg.resolution, where)
-        _, mean, _ = vae.encode(x.to(device), sample=False)  # (n, C, R/4, R/4, R/4)
+        with torch.no_grad(), autocast(precision, device):
+            _, mean, _ = vae.encode(x.to(device), sample=False)  # (n, C, R/4, R/4, R/4)
+        mean = mean.float()
         out += list(mean.cpu().numpy().astype(LATENT_DTYPE))
     return out
 
@@ -157,6 +170,7 @@ def encode_latents(
     batch_size: int = 8,
     device: str = "cpu",
     progress: bool = True,
+    precision: str = "fp32",
 ) -> dict[str, Any]:
     """Encode every ``object_sdf`` / ``hand_sdf`` of dataset ``source`` into latent folder ``out``.
 
@@ -171,6 +185,9 @@ def encode_latents(
         integer factor are average-pooled first (as in VAE training).
     batch_size : int
         SDFs per encoder call.
+    precision : str
+        ``fp32`` or ``bf16`` (autocast, as the flow training and inference that use the
+        latents; the latents are stored float16 either way).
 
     Returns
     -------
@@ -221,18 +238,26 @@ def encode_latents(
                 if not have:
                     continue
                 grids = [npz[f"{i}/{key}"] for i in have]
-                codes = _encode(vae, grids, batch_size, f"{source} shard {shard} {key}")
+                codes = _encode(vae, grids, batch_size, f"{source} shard {shard} {key}", precision)
                 for i, z in zip(have, codes, strict=True):
                     latents[i][name] = z
         if any("object_latent" not in lat for lat in latents):
             raise ValueError(f"{source} shard {shard}: a sample has no object_sdf")
-        write_shard(out, shard, ((lat, {"source": metadata_digest(m)})
-                                 for lat, m in zip(latents, metas, strict=True)))
+        write_shard(
+            out,
+            shard,
+            ((lat, {"source": metadata_digest(m)}) for lat, m in zip(latents, metas, strict=True)),
+        )
         encoded += 1
     stats = latent_stats(out)
     (out / STATS_FILE).write_text(json.dumps(stats, indent=2))
-    return {"out": str(out), "samples": samples, "encoded_shards": encoded,
-            "skipped_shards": skipped, "stats": stats}
+    return {
+        "out": str(out),
+        "samples": samples,
+        "encoded_shards": encoded,
+        "skipped_shards": skipped,
+        "stats": stats,
+    }
 
 
 def latent_stats(root: str | Path) -> dict[str, dict[str, Any]]:
@@ -280,12 +305,16 @@ def check_latents(
     latents = ShardedDataset(root) if any(root.glob("shard_*.json")) else None
     n = 0 if latents is None else len(latents)
     if n != len(source):
-        raise ValueError(f"{root} holds latents of {n} of the {len(source)} samples of "
-                         f"{source.root}: the encode is incomplete; run it again to finish")
+        raise ValueError(
+            f"{root} holds latents of {n} of the {len(source)} samples of "
+            f"{source.root}: the encode is incomplete; run it again to finish"
+        )
     for i in range(n):
         if latents.metadata(i).get("source") != metadata_digest(source.metadata(i)):
-            raise ValueError(f"{root} sample {i} does not encode {source.root} sample {i} "
-                             "(regenerated dataset?); delete the latent folder and encode again")
+            raise ValueError(
+                f"{root} sample {i} does not encode {source.root} sample {i} "
+                "(regenerated dataset?); delete the latent folder and encode again"
+            )
     return latents
 
 

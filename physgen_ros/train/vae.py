@@ -33,6 +33,7 @@ from torch import nn
 from torch.utils.data import DataLoader, Dataset, Subset
 
 from physgen_ros.data.storage import ShardedDataset, shard_paths
+from physgen_ros.models.precision import autocast, check_precision
 from physgen_ros.models.vae import VAE_PRESETS, StructureVAE, VAEConfig
 from physgen_ros.models.vae_loss import VAELossConfig, vae_loss
 from physgen_ros.train.config import (
@@ -85,6 +86,7 @@ class VAETrainConfig:
     device: str = "cpu"
     resume: bool = True
     sdf_keys: tuple[str, ...] = ("object_sdf", "hand_sdf")
+    precision: str = "fp32"  # fp32 | bf16 (autocast; see models/precision.py)
     data: DataConfig = field(default_factory=DataConfig)
     optim: OptimConfig = field(default_factory=OptimConfig)
     schedule: ScheduleConfig = field(default_factory=ScheduleConfig)
@@ -93,6 +95,7 @@ class VAETrainConfig:
 
     def __post_init__(self) -> None:
         check_device(self.device)
+        check_precision(self.precision)
         if not self.sdf_keys:
             raise ValueError("sdf_keys must name at least one SDF array")
 
@@ -197,16 +200,19 @@ class VAEObjective(nn.Module):
     """Eq. (total_geom_vae) on a batch of SDFs; eval mode decodes the posterior mean and
     adds the occupancy IoU to the terms."""
 
-    def __init__(self, vae: StructureVAE, loss: VAELossConfig) -> None:
+    def __init__(self, vae: StructureVAE, loss: VAELossConfig, precision: str = "fp32") -> None:
         super().__init__()
         self.vae = vae
         self.loss_cfg = loss
+        self.precision = check_precision(precision)
 
     def forward(
         self, sdf: torch.Tensor, generator: torch.Generator | None = None
     ) -> tuple[torch.Tensor, dict[str, float]]:
-        z, mean, logvar = self.vae.encode(sdf, sample=self.training, generator=generator)
-        recon = self.vae.decode(z)  # (N, 1, R, R, R)
+        with autocast(self.precision, sdf.device):  # the model only; losses in float32
+            z, mean, logvar = self.vae.encode(sdf, sample=self.training, generator=generator)
+            recon = self.vae.decode(z)  # (N, 1, R, R, R)
+        recon, mean, logvar = recon.float(), mean.float(), logvar.float()
         total, terms = vae_loss(recon, sdf, mean, logvar, self.loss_cfg)
         if not self.training:
             terms["iou"] = float(occupancy_iou(recon, sdf).mean())
@@ -251,7 +257,14 @@ def train_vae(cfg: VAETrainConfig, dist_info: DistInfo) -> tuple[FitResult, dict
         SDFExamples(cfg.data.val, cfg.sdf_keys, model_cfg.resolution) if cfg.data.val else None
     )
     # 4. Train; the EMA weights are exported to cfg.out/model and scored on val_set.
-    result = fit(cfg, model, lambda m: VAEObjective(m, cfg.loss), train_set, val_set, dist_info)
+    result = fit(
+        cfg,
+        model,
+        lambda m: VAEObjective(m, cfg.loss, cfg.precision),
+        train_set,
+        val_set,
+        dist_info,
+    )
     info = {
         "train_examples": train_set.counts(),
         "val_examples": min(cfg.data.val_examples, len(val_set)) if val_set is not None else 0,

@@ -12,6 +12,7 @@ from physgen_ros.models.vae_loss import (
     kl_loss,
     normal_loss,
     sdf_gradient,
+    truncated_l1,
     vae_loss,
 )
 
@@ -92,3 +93,51 @@ def test_kl_closed_form():
     assert kl_loss(torch.zeros(2, 8, 4, 4, 4), torch.zeros(2, 8, 4, 4, 4)) == 0
     mean = torch.full((1, 1, 1, 1, 2), 2.0)
     assert kl_loss(mean, torch.zeros_like(mean)) == pytest.approx(4.0)  # 2 · ½ · 2²
+
+
+def test_truncated_l1_ignores_far_field_distances_but_not_signs():
+    s = sphere()
+    delta = 4 * 2.0 / R
+    far = s.abs() > delta
+    # far-field distances off by a lot, same side of the surface: no loss
+    off = torch.where(far, s * 3.0, s)
+    assert truncated_l1(off, s, delta) == 0.0
+    assert truncated_l1(off, s, 0.0) > 0.01  # untruncated: penalised
+    # a wrong sign far outside costs 2δ per flipped voxel
+    flipped = torch.where(far & (s > 0), -s, s)
+    expected = (2 * delta) * float((far & (s > 0)).float().mean())
+    assert truncated_l1(flipped, s, delta) == pytest.approx(expected, rel=1e-4)
+
+
+def test_truncated_eikonal_only_counts_the_band():
+    s = sphere()
+    delta = 4 * 2.0 / R
+    # a field that is exact in the band and flat (truncated) outside: no eikonal penalty there
+    flat = s.clamp(-delta, delta)
+    cfg = VAELossConfig(truncation_voxels=4.0)
+    m = torch.zeros(1, 8, 2, 2, 2)
+    _, terms = vae_loss(flat, s, m, m, cfg)
+    assert terms["l1"] == 0.0
+    assert terms["eikonal"] < 0.05
+    _, plain = vae_loss(flat, s, m, m, VAELossConfig())
+    assert plain["eikonal"] > 0.3  # untruncated, the flat far field violates |∇S| = 1
+    with pytest.raises(ValueError, match="truncation_voxels"):
+        VAELossConfig(truncation_voxels=-1.0)
+
+
+def test_bf16_objective_is_close_to_fp32():
+    from physgen_ros.train.vae import VAEObjective
+
+    torch.manual_seed(0)
+    vae = StructureVAE(vae_tiny())
+    for p in vae.parameters():  # non-trivial residual branches
+        torch.nn.init.normal_(p, std=0.05) if p.ndim > 1 else None
+    x = torch.cat([sphere(), sphere(0.3)])
+    x = torch.nn.functional.interpolate(x, size=64, mode="trilinear")
+    with torch.no_grad():
+        loss32, _ = VAEObjective(vae, VAELossConfig(), "fp32").eval()(x)
+        loss16, _ = VAEObjective(vae, VAELossConfig(), "bf16").eval()(x)
+    assert loss16.dtype == torch.float32
+    assert float(loss16) == pytest.approx(float(loss32), rel=0.05)
+    with pytest.raises(ValueError, match="precision"):
+        VAEObjective(vae, VAELossConfig(), "fp8")
