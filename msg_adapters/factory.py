@@ -15,14 +15,24 @@ from typing import Any
 import numpy as np
 
 
+def rclpy_class(typename: str) -> type:
+    """The rclpy class of ``pkg/msg/Name`` (``ValueError`` when it is not installed)."""
+    parts = typename.split("/")
+    if len(parts) != 3 or parts[1] != "msg":
+        raise ValueError(f"expected a message type pkg/msg/Name, got {typename!r}")
+    pkg, _, name = parts
+    try:
+        return getattr(importlib.import_module(f"{pkg}.msg"), name)
+    except (ImportError, AttributeError) as exc:
+        raise ValueError(f"no rclpy message class for {typename!r}: {exc}") from exc
+
+
 class RclpyFactory:
     """Messages as rclpy's generated Python classes (``sensor_msgs.msg.Image`` …)."""
 
     def make(self, typename: str, **fields: Any) -> Any:
         """Build ``pkg/msg/Name`` from keyword fields (numpy arrays are accepted)."""
-        pkg, _, name = typename.split("/")
-        cls = getattr(importlib.import_module(f"{pkg}.msg"), name)
-        msg = cls()
+        msg = rclpy_class(typename)()
         for key, value in fields.items():
             if isinstance(value, np.ndarray):
                 # uint8[] fields take bytes; other numeric sequences take lists or array.array.

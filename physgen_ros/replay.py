@@ -10,6 +10,10 @@ image frame is reconstructed once and written with ``preview.write_outputs`` int
 ``--camera-T-root``: ``ground-truth`` (a bag made by ``physgen data to-bag`` carries it in
 ``ground_truth.json``), ``description`` (the hand description's mount), or ``x,y,z,r,p,y``
 (a fixed extrinsic, metres and radians). Ground truth, when present, also gives metrics.
+
+Decoding: rosbags refuses some messages that rclpy serialised (rclpy pads a JointState without
+velocity or effort with 8 bytes: "CDR message size mismatch"), so a message rosbags cannot
+read is decoded by rclpy instead (:func:`decode`); the adapters take either kind.
 """
 
 from __future__ import annotations
@@ -20,8 +24,10 @@ from typing import Any
 
 import numpy as np
 import trimesh
-from rosbags.highlevel import AnyReader
+from rosbags.highlevel import AnyReader, AnyReaderError
+from rosbags.serde import SerdeError
 
+from msg_adapters.factory import rclpy_class
 from physgen_ros.data.bags import GROUND_TRUTH_FILE, OBJECT_MESH_FILE, TOPICS
 from physgen_ros.hand_mount import pose_matrix
 from physgen_ros.observation_builder import IMAGE_KEYS, BuilderConfig, ObservationBuilder
@@ -29,6 +35,23 @@ from physgen_ros.pipeline import Reconstructor
 from physgen_ros.preview import write_outputs
 
 DEFAULT_TOPICS = {key: topic for key, (topic, _) in TOPICS.items()}  # same names as the node
+
+
+def decode(reader: AnyReader, raw: bytes, msgtype: str) -> Any:
+    """A bag message as a rosbags dataclass, or as an rclpy message where rosbags refuses its
+    CDR; ``ValueError`` when neither can read it."""
+    try:
+        return reader.deserialize(raw, msgtype)
+    except (AnyReaderError, SerdeError) as exc:  # AnyReader wraps SerdeError
+        # only this fallback needs rclpy: replay of well-formed bags runs on rosbags alone
+        from rclpy.serialization import deserialize_message
+
+        try:
+            return deserialize_message(bytes(raw), rclpy_class(msgtype))
+        except RuntimeError as rclpy_exc:  # rclpy's RMWError
+            raise ValueError(
+                f"cannot decode {msgtype}: rosbags: {exc}; rclpy: {rclpy_exc}"
+            ) from rclpy_exc
 
 
 def _mount(spec: str, bag: Path, rec: Reconstructor, gt: dict | None) -> Any:
@@ -88,7 +111,12 @@ def replay_bag(
             )
         for conn, _, raw in reader.messages(connections=conns):
             key = key_of[conn.topic]
-            msg = reader.deserialize(raw, conn.msgtype)
+            try:
+                msg = decode(reader, raw, conn.msgtype)
+            except ValueError as exc:
+                skipped[f"undecodable_{key}"] = skipped.get(f"undecodable_{key}", 0) + 1
+                frames.append({"error": f"{conn.topic}: {exc}"})
+                continue
             try:
                 if key in IMAGE_KEYS:
                     builder.add_image(key, msg)
