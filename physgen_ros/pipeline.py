@@ -38,7 +38,9 @@ from physgen_ros.eval.metrics import interpenetration_volume_cm3, mean_contact_r
 from physgen_ros.grid import DEFAULT_PADDING_VOXELS, GridPlacement, placement_from_masks
 from physgen_ros.hand import HandModel
 from physgen_ros.hand_mount import check_transform
+from physgen_ros.hand_refine import HandPoseRefiner
 from physgen_ros.models.flow import FlowTransformer
+from physgen_ros.models.precision import autocast
 from physgen_ros.models.vae import StructureVAE
 from physgen_ros.sampler import PhysicsTargets, SamplerConfig, sample
 from physgen_ros.sdf import sdf_to_mesh
@@ -108,6 +110,8 @@ class Reconstruction:
     frame_id: str
     hand_sdf: np.ndarray
     contact_points: np.ndarray
+    camera_T_root: np.ndarray | None = None  # as used for the residuals (refined if refined)
+    hand_refinement: dict | None = None  # HandPoseRefiner.report() when refinement ran
 
     @property
     def quaternion(self) -> np.ndarray:
@@ -135,6 +139,8 @@ class Reconstruction:
             "seed": self.seed,
             "used_touch": self.used_touch,
             "timings_ms": self.timings_ms,
+            "hand_refinement": self.hand_refinement,
+            "camera_T_root": None if self.camera_T_root is None else self.camera_T_root.tolist(),
         }
 
 
@@ -271,7 +277,8 @@ class Reconstructor:
         touch = touch_tensor(contacts, placement) if has_touch else None
         lap("inputs_ms")
 
-        with torch.no_grad():
+        sampler = sampler or self.cfg.sampler
+        with torch.no_grad(), autocast(sampler.precision):
             hs = torch.from_numpy(hand_sdf)[None, None]
             hand_latent = self.vae.encode(hs, sample=False)[0]
             image = torch.from_numpy(cond_images.visible_image).permute(2, 0, 1)[None]
@@ -290,17 +297,23 @@ class Reconstructor:
         )
         lap("encode_ms")
 
+        refiner = None
+        if sampler.refine.enabled:
+            g = sampler.guidance
+            refiner = HandPoseRefiner(
+                hs, contacts, placement, sampler.refine, g.lambda_ni, g.lambda_c, g.tau
+            )
         seed = self.cfg.seed if seed is None else int(seed)
         k = self.cfg.k if k is None else int(k)
         result = sample(
-            self.flow,
-            self.vae,
-            cond,
-            sampler or self.cfg.sampler,
-            [seed + i for i in range(k)],
-            targets,
+            self.flow, self.vae, cond, sampler, [seed + i for i in range(k)], targets, refiner
         )
         lap("sample_ms")
+        if result.refine is not None:
+            # the residuals are measured against the refined hand: exact FK SDF, moved contacts
+            camera_T_root = refiner.correction() @ camera_T_root
+            hand_sdf = self.hand.posed_sdf_numpy(q, placement, camera_T_root)
+            contacts = refiner.contacts_moved_m()
 
         sdf = result.sdf[result.best, 0].numpy()
         try:
@@ -330,6 +343,8 @@ class Reconstructor:
             frame_id=obs.frame_id,
             hand_sdf=hand_sdf,
             contact_points=contacts,
+            camera_T_root=camera_T_root,
+            hand_refinement=result.refine,
         )
 
     def _contacts(self, obs: Observation, link_tfs: dict) -> np.ndarray:

@@ -22,15 +22,24 @@ x̂0 = (1 − σ_min) x_k − s(t_k) v. Choices where the paper is vague (stated
   s = 3; CFG (1 + w) v_c − w v_u only for t ∈ [0.5, 1] (TRELLIS).
 - Best-of-K: K seeds run as one batch; each sample's final physics energy (on its decoded
   final latent) ranks them.
+- Cost (beyond the paper): each fresh g_k costs a 64³ decode plus its backward, more than a
+  transformer call. ``interval`` = n computes a fresh g_k every n-th guided step and reuses
+  the last one in between (θ keeps its momentum update); n = 1 is the paper's scheme.
+- Precision: ``precision = "bf16"`` runs the transformer and the decoder under bfloat16
+  autocast (``models/precision.py``: ~3× faster on this CPU); energies, θ and the Euler
+  update stay float32.
+- Hand-pose refinement (beyond the paper, ``physgen_ros.hand_refine``): a bounded rigid offset
+  of the hand optimised on the same decoded estimates; the targets follow it.
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 
 import torch
 
+from physgen_ros.hand_refine import HandPoseRefiner, HandRefineConfig
 from physgen_ros.models.flow import (
     FlowCondition,
     FlowTransformer,
@@ -38,6 +47,7 @@ from physgen_ros.models.flow import (
     null_condition,
 )
 from physgen_ros.models.flow_matching import SIGMA_MIN, estimate_x0
+from physgen_ros.models.precision import autocast, check_precision
 from physgen_ros.models.vae import StructureVAE
 from physgen_ros.physics import DEFAULT_TAU, contact_loss_per_sample, ni_loss_per_sample
 
@@ -55,6 +65,7 @@ class GuidanceConfig:
     eta: float = 0.01
     rho: float = 0.1
     start_step: int = 5
+    interval: int = 1
     normalize: bool = True
     project_contact: bool = True
 
@@ -63,6 +74,8 @@ class GuidanceConfig:
             raise ValueError(f"guidance beta must be in [0, 1), got {self.beta}")
         if self.eta < 0 or self.rho < 0 or self.start_step < 0:
             raise ValueError("guidance eta, rho and start_step must be ≥ 0")
+        if self.interval < 1:
+            raise ValueError(f"guidance interval must be ≥ 1, got {self.interval}")
 
 
 @dataclass(frozen=True)
@@ -74,12 +87,15 @@ class SamplerConfig:
     cfg_strength: float = 5.0
     cfg_interval: tuple[float, float] = (0.5, 1.0)
     guidance: GuidanceConfig = field(default_factory=GuidanceConfig)
+    refine: HandRefineConfig = field(default_factory=HandRefineConfig)
+    precision: str = "fp32"
 
     def __post_init__(self) -> None:
         if self.steps < 1:
             raise ValueError(f"steps must be ≥ 1, got {self.steps}")
         if self.time_shift <= 0:
             raise ValueError(f"time_shift must be > 0, got {self.time_shift}")
+        check_precision(self.precision)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -127,6 +143,7 @@ class SampleResult:
     best: int  # index of the lowest final energy (0 without targets)
     history: list[dict]  # per guided step: mean E, ‖θ‖/‖v‖
     seconds: float
+    refine: dict | None = None  # HandPoseRefiner.report() when a refiner ran
 
 
 def _rms(x: torch.Tensor) -> torch.Tensor:
@@ -135,15 +152,21 @@ def _rms(x: torch.Tensor) -> torch.Tensor:
 
 
 def _guidance_grads(
-    vae: StructureVAE, x0: torch.Tensor, targets: PhysicsTargets, cfg: GuidanceConfig
-) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor]:
-    """∇_{x̂0} E and ∇_{x̂0} L_C (for the projection), and the per-sample energy."""
+    vae: StructureVAE,
+    x0: torch.Tensor,
+    targets: PhysicsTargets,
+    cfg: GuidanceConfig,
+    precision: str = "fp32",
+) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor, torch.Tensor]:
+    """∇_{x̂0} E and ∇_{x̂0} L_C (for the projection), the per-sample energy and Ŝ_o."""
     x0 = x0.detach().requires_grad_(True)
     # .backward() into the leaf rather than autograd.grad: torch's FLOP counter (bench) cannot
     # follow autograd.grad. Callers freeze the decoder (Reconstructor does) so only x0 collects
     # gradients.
     with torch.enable_grad():
-        sdf = vae.decode(x0)
+        with autocast(precision, x0.device):
+            sdf = vae.decode(x0)
+        sdf = sdf.float()
         energy, _, l_c = physics_energy(sdf, targets, cfg)
         energy.sum().backward(retain_graph=cfg.project_contact)
         g_e, x0.grad = x0.grad, None
@@ -151,7 +174,7 @@ def _guidance_grads(
         if cfg.project_contact:
             l_c.sum().backward()
             g_c = x0.grad
-    return g_e, g_c, energy.detach()
+    return g_e, g_c, energy.detach(), sdf.detach()
 
 
 def sample(
@@ -161,12 +184,15 @@ def sample(
     cfg: SamplerConfig,
     seeds: list[int],
     targets: PhysicsTargets | None = None,
+    refiner: HandPoseRefiner | None = None,
 ) -> SampleResult:
     """Sample K = len(seeds) latents for one observation (``cond`` has batch 1).
 
     Each seed draws its own initial noise, so sample i depends only on seeds[i] (the same seed
-    gives the same result whatever K is). Guidance needs ``targets``; without them (or with
-    ``cfg.guidance.enabled`` false) this is the plain CFG Euler sampler.
+    gives the same result whatever K is) — except with a hand ``refiner``, whose one offset is
+    fitted to all K samples. Guidance needs ``targets``; without them (or with
+    ``cfg.guidance.enabled`` false) this is the plain CFG Euler sampler. The refiner (enabled
+    in its own config) moves the hand between guided steps and the targets with it.
     """
     if cond.batch != 1:
         raise ValueError(f"sample() takes one observation's condition, got batch {cond.batch}")
@@ -187,17 +213,31 @@ def sample(
     ts = time_grid(cfg.steps, cfg.time_shift)
     history: list[dict] = []
     lo, hi = cfg.cfg_interval
+    amp = cfg.precision
+    refining = guided and refiner is not None and refiner.cfg.enabled
+    guided_steps = max(cfg.steps - g_cfg.start_step, 1)
+    g = g_c = energy = None
     with torch.no_grad():
         for step in range(cfg.steps):
             t, t_next = float(ts[step]), float(ts[step + 1])
             w = cfg.cfg_strength if lo <= t <= hi else 0.0
-            v = guided_velocity(flow, x, t, cond_k, uncond_k, w)
+            with autocast(amp, x.device):
+                v = guided_velocity(flow, x, t, cond_k, uncond_k, w)
+            v = v.float()
             if guided and step >= g_cfg.start_step:
-                x0 = estimate_x0(x, v, t)
-                g_e, g_c, energy = _guidance_grads(vae, x0, targets, g_cfg)
-                g = (1.0 - SIGMA_MIN) * g_e  # chain rule through x̂0 (v held fixed)
-                if g_cfg.normalize:
-                    g = g / _rms(g)
+                if g is None or (step - g_cfg.start_step) % g_cfg.interval == 0:
+                    x0 = estimate_x0(x, v, t)
+                    g_e, g_c, energy, sdf_est = _guidance_grads(vae, x0, targets, g_cfg, amp)
+                    g = (1.0 - SIGMA_MIN) * g_e  # chain rule through x̂0 (v held fixed)
+                    if g_cfg.normalize:
+                        g = g / _rms(g)
+                    if refining:
+                        refiner.step(sdf_est, (step - g_cfg.start_step) / guided_steps)
+                        targets = replace(
+                            targets,
+                            hand_sdf=refiner.hand_sdf_moved(),
+                            contacts=refiner.contact_grid(targets.contacts),
+                        )
                 theta = g_cfg.beta * theta + g_cfg.eta * g
                 # trust region ‖θ‖ ≤ ρ‖v‖
                 scale = torch.clamp(g_cfg.rho * _rms(v) / _rms(theta), max=1.0)
@@ -218,14 +258,18 @@ def sample(
                 )
                 v = v + theta
             x = x - (t - t_next) * v
-        sdf = vae.decode(x)
+        with autocast(amp, x.device):
+            sdf = vae.decode(x)
+        sdf = sdf.float()
     if targets is not None:
         energy, ni, contact = physics_energy(sdf, targets, g_cfg)
         best = int(torch.argmin(energy))
     else:
         energy = ni = contact = torch.full((k,), float("nan"))
         best = 0
-    return SampleResult(x, sdf, energy, ni, contact, best, history, time.perf_counter() - t0)
+    report = refiner.report() if refining else None
+    seconds = time.perf_counter() - t0
+    return SampleResult(x, sdf, energy, ni, contact, best, history, seconds, report)
 
 
 def _repeat(cond: FlowCondition, k: int) -> FlowCondition:

@@ -12,6 +12,7 @@ import pytest
 
 from physgen_ros.camera import Intrinsics
 from physgen_ros.data.samples import sample_observation
+from physgen_ros.hand_refine import HandRefineConfig
 from physgen_ros.models.flow import FlowTransformer, flow_tiny
 from physgen_ros.models.vae import StructureVAE, vae_tiny
 from physgen_ros.pipeline import Observation, Reconstructor, ReconstructorConfig
@@ -60,6 +61,28 @@ def test_best_of_k_and_touch_free(setup):
     no_touch = Observation(**{**obs.__dict__, "contact_points": None})
     free = rec.reconstruct(no_touch)
     assert not free.used_touch and free.contact_residual_mm is None
+
+
+def test_hand_refinement_and_bf16_run_through_the_pipeline(setup):
+    rec, obs, _ = setup
+    cfg = replace(
+        FAST,
+        steps=4,
+        precision="bf16",
+        guidance=replace(FAST.guidance, start_step=0),
+        refine=HandRefineConfig(enabled=True),
+    )
+    r = rec.reconstruct(obs, sampler=cfg)
+    rep = r.hand_refinement
+    assert rep is not None and rep["enabled"] and rep["updates"] + rep["rejected"] == 4
+    assert rep["translation_mm"] <= 10.0 + 1e-6
+    # the reported residuals use the corrected hand: camera_T_root differs by that offset
+    moved = np.linalg.norm(r.camera_T_root[:3, 3] - obs.camera_T_root[:3, 3])
+    assert (moved > 0) == (rep["translation_mm"] > 0 or rep["rotation_deg"] > 0)
+    assert r.pose_dict()["hand_refinement"] == rep
+    plain = rec.reconstruct(obs)
+    assert plain.hand_refinement is None
+    np.testing.assert_array_equal(plain.camera_T_root, obs.camera_T_root)
 
 
 def test_hand_mask_is_rendered_when_missing(setup):
