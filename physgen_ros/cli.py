@@ -70,6 +70,18 @@ def _cmd_data_to_bag(args: argparse.Namespace) -> int:
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
+    if args.what == "ship":
+        from physgen_ros.train.config import read_config_file
+        from physgen_ros.train.ship import assemble_stage_a
+
+        if not (args.vae and args.flow and args.out):
+            raise ValueError("physgen train ship needs --vae, --flow and --out")
+        inference = read_config_file(args.inference) if args.inference else None
+        result = assemble_stage_a(args.vae, args.flow, args.out, inference=inference)
+        print(json.dumps({"out": args.out, "hand": result["hand"]}))
+        return 0
+    if not args.config:
+        raise ValueError(f"physgen train {args.what} needs --config")
     if args.what == "vae":
         from physgen_ros.train.vae import load_vae_config
         from physgen_ros.train.vae import main as train_vae
@@ -267,10 +279,17 @@ def build_parser() -> argparse.ArgumentParser:
     train = sub.add_parser("train", help="train a model (resumes from its out folder)")
     train.add_argument(
         "what",
-        choices=("vae", "encode", "flow"),
-        help="vae; encode (pre-encode a flow config's datasets to latents); flow",
+        choices=("vae", "encode", "flow", "ship"),
+        help="vae; encode (pre-encode a flow config's datasets to latents); flow; ship "
+        "(assemble a Stage A folder from a VAE and a flow checkpoint)",
     )
-    train.add_argument("--config", required=True, help="experiment YAML/JSON (config/train_*)")
+    train.add_argument("--config", help="experiment YAML/JSON (config/train_*)")
+    train.add_argument("--vae", help="ship: the Structure-VAE checkpoint folder")
+    train.add_argument("--flow", help="ship: the flow checkpoint folder")
+    train.add_argument("--out", help="ship: the Stage A folder to write")
+    train.add_argument(
+        "--inference", help="ship: inference defaults (config/stage_a_inference.yaml)"
+    )
     train.add_argument("overrides", nargs="*", help="dotted overrides, e.g. optim.lr=3e-4")
     train.set_defaults(func=_cmd_train)
 

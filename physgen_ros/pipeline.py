@@ -181,7 +181,9 @@ class Reconstructor:
     @classmethod
     def from_checkpoint(cls, path: str | Path, **overrides: Any) -> Reconstructor:
         """Load a Stage A folder: ``vae/`` and ``flow/`` checkpoints (the one loader) and
-        ``stage_a.json`` naming the hand; ``overrides`` replace ReconstructorConfig fields."""
+        ``stage_a.json`` naming the hand and the inference defaults the model was tuned with
+        (``sampler``, ``k``, ``seed``; see ``train/ship.py``); ``overrides`` replace
+        ReconstructorConfig fields."""
         import json
 
         from physgen_ros.models.checkpoint import load_checkpoint
@@ -197,7 +199,17 @@ class Reconstructor:
         hand = HandModel.from_description(meta.get("hand", "icub_left_hand_mk3"))
         sensors_path = hand.description.sensors_path() if hand.description else None
         sensors = load_sensor_file(sensors_path) if sensors_path else None
-        return cls(vae, flow, hand, sensors, replace(ReconstructorConfig(), **overrides))
+        defaults: dict[str, Any] = {}
+        try:
+            if "sampler" in meta:
+                defaults["sampler"] = SamplerConfig.from_dict(meta["sampler"])
+            for key in ("k", "seed"):
+                if key in meta:
+                    defaults[key] = int(meta[key])
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"{meta_path}: bad inference defaults ({exc})") from exc
+        cfg = replace(ReconstructorConfig(), **{**defaults, **overrides})
+        return cls(vae, flow, hand, sensors, cfg)
 
     # ---------------------------------------------------------------- checks
     def _check(self, obs: Observation) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

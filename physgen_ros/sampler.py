@@ -100,6 +100,18 @@ class SamplerConfig:
     def to_dict(self) -> dict:
         return asdict(self)
 
+    @classmethod
+    def from_dict(cls, d: dict) -> SamplerConfig:
+        """Inverse of :meth:`to_dict` (missing keys keep their defaults, unknown ones raise)."""
+        d = dict(d)
+        if isinstance(d.get("guidance"), dict):
+            d["guidance"] = GuidanceConfig(**d["guidance"])
+        if isinstance(d.get("refine"), dict):
+            d["refine"] = HandRefineConfig(**d["refine"])
+        if "cfg_interval" in d:
+            d["cfg_interval"] = tuple(d["cfg_interval"])
+        return cls(**d)
+
 
 def time_grid(steps: int, shift: float) -> torch.Tensor:
     """``steps + 1`` times from 1 to 0 with the warp t' = s t / (1 + (s − 1) t)."""

@@ -1,0 +1,92 @@
+"""Assemble a Stage A folder (what ``Reconstructor.from_checkpoint`` loads) from trained runs.
+
+Layout::
+
+    OUT/stage_a.json   {"hand": ..., "sampler": SamplerConfig fields, "k": ..., "seed": ...,
+                        "trained": {"vae": run summary, "flow": run summary}}
+    OUT/vae/           the Structure-VAE checkpoint (config.json + model.safetensors)
+    OUT/flow/          the flow transformer checkpoint
+
+``physgen train ship --vae runs/vae_small/model --flow runs/flow_finetune_small/model
+--out physgen_ros/weights/stage_a`` makes the shipped default. Both checkpoints are loaded
+through the one loader before anything is written (a corrupt or mismatched pair is refused),
+and the flow model must have been trained on this VAE's latents (its run records the VAE's
+weights sha256 in its experiment record).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import shutil
+from pathlib import Path
+from typing import Any
+
+from physgen_ros.models.checkpoint import load_checkpoint
+
+STAGE_A_FILE = "stage_a.json"
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with path.open("rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def _run_summary(model_dir: Path) -> dict[str, Any]:
+    """The last train/val records of the run a checkpoint folder was exported from."""
+    run = model_dir.parent
+    out: dict[str, Any] = {"run": str(run)}
+    log = run / "log.jsonl"
+    if log.is_file():
+        rows = [json.loads(line) for line in log.read_text().splitlines() if line.strip()]
+        for split in ("train", "val"):
+            last = [r for r in rows if r.get("split") == split]
+            if last:
+                out[f"last_{split}"] = last[-1]
+    return out
+
+
+def assemble_stage_a(
+    vae_dir: str | Path,
+    flow_dir: str | Path,
+    out: str | Path,
+    hand: str = "icub_left_hand_mk3",
+    inference: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    """Copy the two checkpoints into ``out`` and write ``stage_a.json``; return its content.
+
+    ``inference`` holds the defaults the Reconstructor takes from the folder (``sampler``: a
+    mapping of SamplerConfig fields, ``k``, ``seed``), the settings the model was tuned with.
+    """
+    vae_dir, flow_dir, out = Path(vae_dir), Path(flow_dir), Path(out)
+    vae, _ = load_checkpoint(vae_dir, expected_kind="structure_vae")
+    flow, _ = load_checkpoint(flow_dir, expected_kind="flow_transformer")
+    if flow.cfg.latent_resolution != vae.cfg.resolution // 4:
+        raise ValueError(f"{flow_dir} does not fit {vae_dir} (latent resolutions)")
+    vae_sha = _sha256(vae_dir / "model.safetensors")
+    exp_path = flow_dir.parent / "experiment.json"
+    if exp_path.is_file():
+        trained_on = json.loads(exp_path.read_text()).get("vae")
+        if trained_on is not None:
+            trained_sha = _sha256(Path(trained_on) / "model.safetensors")
+            if trained_sha != vae_sha:
+                raise ValueError(
+                    f"{flow_dir} was trained on the latents of {trained_on}, whose weights "
+                    f"differ from {vae_dir}"
+                )
+    if out.exists():
+        shutil.rmtree(out)
+    out.mkdir(parents=True)
+    shutil.copytree(vae_dir, out / "vae")
+    shutil.copytree(flow_dir, out / "flow")
+    meta = {
+        "hand": hand,
+        **(inference or {}),
+        "trained": {"vae": _run_summary(vae_dir), "flow": _run_summary(flow_dir)},
+        "vae_sha256": vae_sha,
+    }
+    (out / STAGE_A_FILE).write_text(json.dumps(meta, indent=2))
+    return meta

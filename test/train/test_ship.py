@@ -1,0 +1,52 @@
+"""`physgen train ship`: two checkpoints → a Stage A folder the Reconstructor loads."""
+
+import json
+
+import pytest
+import torch
+
+from physgen_ros.cli import main
+from physgen_ros.models.checkpoint import save_checkpoint
+from physgen_ros.models.flow import FlowTransformer, flow_tiny
+from physgen_ros.models.vae import StructureVAE, vae_tiny
+from physgen_ros.pipeline import Reconstructor
+from physgen_ros.resources import config_path
+
+
+@pytest.fixture()
+def runs(tmp_path):
+    torch.manual_seed(0)
+    vae_dir = save_checkpoint(tmp_path / "vae_run" / "model", StructureVAE(vae_tiny()))
+    flow_dir = save_checkpoint(tmp_path / "flow_run" / "model", FlowTransformer(flow_tiny()))
+    (tmp_path / "flow_run" / "experiment.json").write_text(json.dumps({"vae": str(vae_dir)}))
+    (tmp_path / "vae_run" / "log.jsonl").write_text(
+        json.dumps({"step": 10, "split": "val", "iou": 0.5}) + "\n"
+    )
+    return tmp_path, vae_dir, flow_dir
+
+
+def test_ship_writes_a_loadable_folder_with_inference_defaults(runs, capsys):
+    tmp, vae_dir, flow_dir = runs
+    out = tmp / "stage_a"
+    inference = str(config_path("stage_a_inference.yaml"))
+    argv = ["train", "ship", "--vae", str(vae_dir), "--flow", str(flow_dir), "--out", str(out)]
+    assert main([*argv, "--inference", inference]) == 0
+    meta = json.loads((out / "stage_a.json").read_text())
+    assert meta["hand"] == "icub_left_hand_mk3"
+    assert meta["trained"]["vae"]["last_val"]["iou"] == 0.5
+    rec = Reconstructor.from_checkpoint(out)
+    assert rec.cfg.sampler.precision == "bf16"
+    assert rec.cfg.sampler.guidance.interval == meta["sampler"]["guidance"]["interval"]
+    assert rec.cfg.seed == 42
+    # overrides still win over the folder's defaults
+    assert Reconstructor.from_checkpoint(out, seed=7).cfg.seed == 7
+
+
+def test_ship_refuses_a_flow_trained_on_another_vae(runs, capsys):
+    tmp, _, flow_dir = runs
+    torch.manual_seed(1)
+    other = save_checkpoint(tmp / "other_vae" / "model", StructureVAE(vae_tiny()))
+    argv = ["train", "ship", "--vae", str(other), "--flow", str(flow_dir), "--out", str(tmp / "x")]
+    assert main(argv) == 2
+    assert "trained on the latents" in capsys.readouterr().err
+    assert not (tmp / "x").exists()
