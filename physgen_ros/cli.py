@@ -15,9 +15,14 @@ from pathlib import Path
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
-    from physgen_ros.demo import run_demo
+    if args.data_engine:
+        from physgen_ros.data.engine_demo import run_engine_demo
 
-    summary = run_demo(args.out)
+        summary = run_engine_demo(args.out)
+    else:
+        from physgen_ros.demo import run_demo
+
+        summary = run_demo(args.out, args.checkpoint, steps=args.steps)
     print(json.dumps(summary, indent=2))
     print(f"outputs written to {args.out}/")
     return 0
@@ -200,8 +205,15 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", required=True)
 
-    demo = sub.add_parser("demo", help="run the demo and write its outputs")
+    demo = sub.add_parser(
+        "demo", help="the shipped model on the bundled sample bags (node path); writes outputs"
+    )
     demo.add_argument("--out", default="physgen_out", help="output folder (default: %(default)s)")
+    demo.add_argument("--checkpoint", default=None, help="Stage A folder (default: shipped)")
+    demo.add_argument("--steps", type=int, default=None, help="sampler steps (default: model's)")
+    demo.add_argument(
+        "--data-engine", action="store_true", help="instead: the data engine's sample + bag demo"
+    )
     demo.set_defaults(func=_cmd_demo)
 
     data = sub.add_parser("data", help="generate, inspect and export datasets")

@@ -8,11 +8,11 @@ import numpy as np
 import trimesh
 
 from physgen_ros.cli import main
-from physgen_ros.demo import run_demo
+from physgen_ros.data.engine_demo import run_engine_demo
 
 
 def test_demo_writes_the_sample_and_its_bag(tmp_path):
-    summary = run_demo(tmp_path)
+    summary = run_engine_demo(tmp_path)
     for name in (
         "object_posed.ply",
         "hand_posed.ply",
