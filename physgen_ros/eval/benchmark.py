@@ -96,9 +96,11 @@ def bench_data(objects: int = 2, grasps: int = 10, views: int = 24) -> dict:
     }
 
 
-def matmul_peak_gflops(n: int = 1024, repeats: int = 20) -> float:
-    """Achieved float32 matmul GFLOP/s with torch's current threads (the machine's peak proxy)."""
-    a, b = torch.randn(n, n), torch.randn(n, n)
+def matmul_peak_gflops(
+    n: int = 1024, repeats: int = 20, dtype: torch.dtype = torch.float32
+) -> float:
+    """Achieved matmul GFLOP/s in ``dtype`` with torch's current threads (the peak proxy)."""
+    a, b = torch.randn(n, n, dtype=dtype), torch.randn(n, n, dtype=dtype)
     times = time_calls(lambda: a @ b, repeats, warmup=3)
     return 2.0 * n**3 / (float(np.median(times)) * 1e-3) / 1e9
 
@@ -106,8 +108,11 @@ def matmul_peak_gflops(n: int = 1024, repeats: int = 20) -> float:
 def bench_stage_a(checkpoint: str | None = None, repeats: int = 3) -> dict:
     """Stage A inference on one grasp observation: K = 1 and K = 4, guidance on (defaults).
 
-    Without a checkpoint the ``small`` presets run with untrained weights: the cost of a run
-    does not depend on the weights' values, only on the architecture and the sampler settings.
+    ``checkpoint``: a Stage A folder, by default the shipped one with its inference defaults
+    (``stage_a.json``); ``"untrained"`` runs the ``small`` presets with random weights and the
+    default sampler (the cost of a run depends on the architecture and the sampler settings,
+    not on the weights' values). The matmul peak is measured in float32 and bfloat16 in the
+    same run, so the achieved fraction of the machine is visible for either precision.
     """
     import resource
 
@@ -125,7 +130,14 @@ def bench_stage_a(checkpoint: str | None = None, repeats: int = 3) -> dict:
 
     hand = HandModel.from_description()
     sensors = load_sensor_file(hand.description.sensors_path())
-    if checkpoint:
+    if checkpoint is None:
+        from physgen_ros.resources import default_checkpoint
+
+        try:
+            checkpoint = str(default_checkpoint())
+        except FileNotFoundError:
+            checkpoint = "untrained"
+    if checkpoint != "untrained":
         rec = Reconstructor.from_checkpoint(checkpoint)
     else:
         torch.manual_seed(0)
@@ -152,8 +164,13 @@ def bench_stage_a(checkpoint: str | None = None, repeats: int = 3) -> dict:
         "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
         "gflop_per_run": round(counter.get_total_flops() / 1e9, 2),
         "matmul_peak_gflops": round(matmul_peak_gflops(), 1),
+        "matmul_peak_gflops_bf16": round(matmul_peak_gflops(dtype=torch.bfloat16), 1),
         "steps": rec.cfg.sampler.steps,
-        "trained_weights": bool(checkpoint),
+        "precision": rec.cfg.sampler.precision,
+        "guidance": {
+            k: getattr(rec.cfg.sampler.guidance, k) for k in ("enabled", "start_step", "interval")
+        },
+        "checkpoint": checkpoint,
         "repeats": repeats,
         **machine_info(),
     }
