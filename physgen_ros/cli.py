@@ -136,11 +136,26 @@ def _cmd_reconstruct(args: argparse.Namespace) -> int:
 
 
 def _cmd_replay(args: argparse.Namespace) -> int:
+    topics = dict(r.split("=", 1) for r in args.remap)
+    if args.live:
+        from physgen_ros.replay_live import replay_live
+
+        if args.loop and not args.restamp:
+            raise ValueError("--loop needs --restamp (a node drops repeated, older stamps)")
+        try:
+            result = replay_live(
+                args.bag, rate=args.rate, topics=topics, loop=args.loop, restamp=args.restamp
+            )
+        except KeyboardInterrupt:
+            return 0
+        print(json.dumps(result, indent=2))
+        return 0
+    if not args.out:
+        raise ValueError("physgen replay needs --out (or --live to republish over DDS)")
     from physgen_ros.pipeline import Reconstructor
     from physgen_ros.replay import replay_bag
     from physgen_ros.resources import default_checkpoint
 
-    topics = dict(r.split("=", 1) for r in args.remap)
     rec = Reconstructor.from_checkpoint(args.checkpoint or default_checkpoint())
     summary = replay_bag(
         args.bag, rec, args.out, args.camera_T_root, topics, max_frames=args.max_frames
@@ -259,9 +274,19 @@ def build_parser() -> argparse.ArgumentParser:
     rec.add_argument("--no-guidance", action="store_true", help="plain CFG sampling")
     rec.set_defaults(func=_cmd_reconstruct)
 
-    rep = sub.add_parser("replay", help="reconstruct a rosbag2 through the node's path")
+    rep = sub.add_parser(
+        "replay", help="reconstruct a rosbag2 through the node's path, or republish it (--live)"
+    )
     rep.add_argument("bag", help="rosbag2 folder (MCAP or sqlite3)")
-    rep.add_argument("--out", required=True)
+    rep.add_argument("--out", help="output folder (offline replay)")
+    rep.add_argument(
+        "--live", action="store_true", help="republish over DDS at the recorded rate for a node"
+    )
+    rep.add_argument("--rate", type=float, default=1.0, help="--live: speed factor")
+    rep.add_argument("--loop", action="store_true", help="--live: repeat (needs --restamp)")
+    rep.add_argument(
+        "--restamp", action="store_true", help="--live: shift stamps to now (keeps their gaps)"
+    )
     rep.add_argument("--checkpoint", default=None, help="Stage A folder (default: shipped)")
     rep.add_argument(
         "--camera-T-root",
