@@ -36,7 +36,7 @@ schedule:
 model:
   preset: small        # tiny | small | base; any VAEConfig field may be overridden here
 loss:
-  l1: 1.0
+  l1: 10.0             # with truncation the L1 is a mean over mostly-exact voxels: weighted up so it, not the offset-blind normal term, leads
   eikonal: 0.1
   normal: 0.1
   kl: 1.0e-6
