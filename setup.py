@@ -15,6 +15,8 @@ setup(
     name=PACKAGE,
     version="0.1.0",
     packages=find_packages(include=[PACKAGE, f"{PACKAGE}.*", "msg_adapters", "msg_adapters.*"]),
+    # the shipped Stage A model and the bundled sample bags travel with the code
+    package_data={PACKAGE: ["weights/*/*.json", "weights/*/*/*", "sample_bags/*/*"]},
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
