@@ -1,6 +1,17 @@
 # Parameters of reconstruction_node (defaults; see physgen_ros/nodes/reconstruction_node.py).
 # ros2 run physgen_ros reconstruction_node --ros-args --params-file config/reconstruction_node.yaml
-# Input QoS defaults to sensor data (best effort, keep last 5).
+# Input QoS defaults to sensor data (best effort, keep last 5, volatile), per input overridable
+# with rclpy's read-only qos_overrides parameters (declared on activate; the topic is the
+# resolved name, so under a namespace it starts with it), e.g. for a reliable camera driver:
+#   /**:
+#     ros__parameters:
+#       qos_overrides:
+#         /camera/image:
+#           subscription:
+#             reliability: reliable   # best_effort | reliable
+#             history: keep_last      # keep_last | keep_all
+#             depth: 5
+# or on the command line: -p qos_overrides./camera/image.subscription.reliability:=reliable
 /**:
   ros__parameters:
     checkpoint: ""              # Stage A folder (stage_a.json, vae/, flow/); empty: shipped model

@@ -39,14 +39,30 @@ from physgen_ros.xela import TactileReadings
 
 # PointField datatype constants (sensor_msgs/PointField), kept here so parsing needs no ROS.
 _INT8, _UINT8, _INT16, _UINT16, _INT32, _UINT32, _FLOAT32, _FLOAT64 = range(1, 9)
-_NUMPY_OF = {_INT8: "i1", _UINT8: "u1", _INT16: "i2", _UINT16: "u2", _INT32: "i4",
-             _UINT32: "u4", _FLOAT32: "f4", _FLOAT64: "f8"}
+_NUMPY_OF = {
+    _INT8: "i1",
+    _UINT8: "u1",
+    _INT16: "i2",
+    _UINT16: "u2",
+    _INT32: "i4",
+    _UINT32: "u4",
+    _FLOAT32: "f4",
+    _FLOAT64: "f8",
+}
 TACTILE_FIELDS = (
-    ("link_x", _FLOAT32), ("link_y", _FLOAT32), ("link_z", _FLOAT32),
-    ("sensor_id", _UINT16), ("taxel_id", _UINT16),
-    ("raw_x", _UINT16), ("raw_y", _UINT16), ("raw_z", _UINT16),
-    ("contact", _UINT8), ("calibrated", _UINT8),
-    ("dx", _FLOAT32), ("dy", _FLOAT32), ("dz", _FLOAT32),
+    ("link_x", _FLOAT32),
+    ("link_y", _FLOAT32),
+    ("link_z", _FLOAT32),
+    ("sensor_id", _UINT16),
+    ("taxel_id", _UINT16),
+    ("raw_x", _UINT16),
+    ("raw_y", _UINT16),
+    ("raw_z", _UINT16),
+    ("contact", _UINT8),
+    ("calibrated", _UINT8),
+    ("dx", _FLOAT32),
+    ("dy", _FLOAT32),
+    ("dz", _FLOAT32),
 )
 _DTYPE = np.dtype([(name, "<" + _NUMPY_OF[kind]) for name, kind in TACTILE_FIELDS])
 POINT_STEP = _DTYPE.itemsize  # 36 bytes, packed
@@ -56,10 +72,15 @@ def readings_to_array(readings: TactileReadings, positions: Any) -> np.ndarray:
     """Pack readings and link-frame taxel positions ``(N, 3)`` [m] into the point records."""
     pos = np.asarray(positions, dtype=np.float64)
     if pos.shape != (len(readings), 3) or not np.isfinite(pos).all():
-        raise ValueError(f"positions must be finite with shape ({len(readings)}, 3), "
-                         f"got {pos.shape}")
-    if len(readings) and (readings.sensor_ids.max() > 0xFFFF or readings.taxel_ids.max() > 0xFFFF
-                          or readings.sensor_ids.min() < 0 or readings.taxel_ids.min() < 0):
+        raise ValueError(
+            f"positions must be finite with shape ({len(readings)}, 3), got {pos.shape}"
+        )
+    if len(readings) and (
+        readings.sensor_ids.max() > 0xFFFF
+        or readings.taxel_ids.max() > 0xFFFF
+        or readings.sensor_ids.min() < 0
+        or readings.taxel_ids.min() < 0
+    ):
         raise ValueError("sensor and taxel ids must fit in uint16")
     rec = np.zeros(len(readings), dtype=_DTYPE)
     for k, axis in enumerate("xyz"):
@@ -73,8 +94,13 @@ def readings_to_array(readings: TactileReadings, positions: Any) -> np.ndarray:
     return rec
 
 
-def readings_to_pointcloud2(readings: TactileReadings, positions: Any, frame_id: str,
-                            stamp_ns: int | None = None, factory: Any = None) -> Any:
+def readings_to_pointcloud2(
+    readings: TactileReadings,
+    positions: Any,
+    frame_id: str,
+    stamp_ns: int | None = None,
+    factory: Any = None,
+) -> Any:
     """Build a ``sensor_msgs/PointCloud2`` from readings.
 
     Parameters
@@ -93,8 +119,13 @@ def readings_to_pointcloud2(readings: TactileReadings, positions: Any, frame_id:
     rec = readings_to_array(readings, positions)
     stamp = round(readings.stamp * 1e9) if stamp_ns is None else int(stamp_ns)
     fields = [
-        factory.make("sensor_msgs/msg/PointField", name=name, offset=_DTYPE.fields[name][1],
-                     datatype=kind, count=1)
+        factory.make(
+            "sensor_msgs/msg/PointField",
+            name=name,
+            offset=_DTYPE.fields[name][1],
+            datatype=kind,
+            count=1,
+        )
         for name, kind in TACTILE_FIELDS
     ]
     return factory.make(
@@ -126,13 +157,15 @@ def pointcloud2_to_array(msg: Any) -> np.ndarray:
     for name, kind in TACTILE_FIELDS:
         f = fields[name]
         if f.datatype != kind or f.count != 1:
-            raise ValueError(f"field {name!r} has datatype {f.datatype}×{f.count}, "
-                             f"expected {kind}×1")
+            raise ValueError(
+                f"field {name!r} has datatype {f.datatype}×{f.count}, expected {kind}×1"
+            )
         names.append(name)
         formats.append(order + _NUMPY_OF[kind])
         offsets.append(f.offset)
-    dtype = np.dtype({"names": names, "formats": formats, "offsets": offsets,
-                      "itemsize": msg.point_step})
+    dtype = np.dtype(
+        {"names": names, "formats": formats, "offsets": offsets, "itemsize": msg.point_step}
+    )
     n = int(msg.width) * int(msg.height)
     raw = msg.data  # bytes, array.array('B'), list of ints (rclpy) or a numpy array (rosbags)
     data = raw.tobytes() if isinstance(raw, np.ndarray) else bytes(raw)
@@ -158,13 +191,18 @@ def pointcloud2_to_readings(msg: Any) -> tuple[TactileReadings, np.ndarray]:
     def stack(prefix: str) -> np.ndarray:
         return np.stack([rec[f"{prefix}{a}"] for a in "xyz"], axis=1)
 
+    with np.errstate(invalid="ignore"):  # signalling NaNs warn when cast; rejected below
+        positions = stack("link_").astype(np.float64)
+        delta = stack("d").astype(np.float32)
+    if not (np.isfinite(positions).all() and np.isfinite(delta).all()):
+        raise ValueError("tactile PointCloud2 has NaN or infinite taxel positions or deltas")
     readings = TactileReadings(
         sensor_ids=rec["sensor_id"].astype(np.int64),
         taxel_ids=rec["taxel_id"].astype(np.int64),
         raw=stack("raw_").astype(np.uint16),
-        delta=stack("d").astype(np.float32),
+        delta=delta,
         contact=rec["contact"] != 0,
         calibrated=rec["calibrated"] != 0,
         stamp=header_stamp_ns(msg.header) * 1e-9,
     )
-    return readings, stack("link_").astype(np.float64)
+    return readings, positions

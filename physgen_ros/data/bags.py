@@ -16,6 +16,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import trimesh
@@ -23,7 +24,7 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
 from msg_adapters.camera_info import intrinsics_to_camera_info
-from msg_adapters.factory import RosbagsFactory
+from msg_adapters.factory import RosbagsFactory, stamp_ns
 from msg_adapters.image import mask_to_image, rgb_to_image
 from msg_adapters.joint_state import positions_to_joint_state
 from msg_adapters.tactile import readings_to_pointcloud2
@@ -75,6 +76,39 @@ def simulated_readings(
     return readings, sensors.geometry(sid, tid)[0]
 
 
+def sample_messages(
+    factory: Any,
+    arrays: dict,
+    meta: dict,
+    sensors: HandSensors,
+    root_link: str,
+    t_img_ns: int,
+    sensor_lead_ns: int = 5_000_000,
+    camera_frame: str = "camera_color_optical_frame",
+) -> dict[str, Any]:
+    """One frame of a grasp sample's stream: topic key (:data:`TOPICS`) → message.
+
+    The image, both masks and the camera_info are stamped ``t_img_ns``; joint_states and
+    tactile ``sensor_lead_ns`` earlier. ``factory`` picks the backend (``msg_adapters.factory``:
+    rosbags for bags, rclpy for a live publisher). Keys are in publishing order.
+    """
+    intr = Intrinsics(
+        **{**meta["intrinsics"], "distortion": tuple(meta["intrinsics"]["distortion"])}
+    )
+    t_sensor = int(t_img_ns) - int(sensor_lead_ns)
+    readings, positions = simulated_readings(
+        sensors, np.asarray(meta["contact_taxels"]), t_sensor * 1e-9
+    )
+    return {
+        "joint_states": positions_to_joint_state(factory, meta["joints"], t_sensor),
+        "tactile": readings_to_pointcloud2(readings, positions, root_link, t_sensor, factory),
+        "image": rgb_to_image(factory, arrays["rgb"], t_img_ns, camera_frame),
+        "camera_info": intrinsics_to_camera_info(factory, intr, t_img_ns, camera_frame),
+        "hand_mask": mask_to_image(factory, arrays["hand_mask"], t_img_ns, camera_frame),
+        "object_mask": mask_to_image(factory, arrays["object_mask"], t_img_ns, camera_frame),
+    }
+
+
 def sample_to_bag(
     arrays: dict,
     meta: dict,
@@ -101,44 +135,17 @@ def sample_to_bag(
         raise ValueError(f"{out} exists; rosbag2 writes a new folder")
     ts = get_typestore(Stores.ROS2_JAZZY)
     fac = RosbagsFactory(ts)
-    intr = Intrinsics(
-        **{**meta["intrinsics"], "distortion": tuple(meta["intrinsics"]["distortion"])}
-    )
     period = round(1e9 / cfg.rate_hz)
     lead = round(cfg.sensor_lead_s * 1e9)
     with Writer(out, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
         conns = {k: writer.add_connection(t, m, typestore=ts) for k, (t, m) in TOPICS.items()}
         for f in range(cfg.frames):
             t_img = cfg.start_ns + f * period
-            t_sensor = t_img - lead
-            readings, positions = simulated_readings(
-                sensors, np.asarray(meta["contact_taxels"]), t_sensor * 1e-9
+            msgs = sample_messages(
+                fac, arrays, meta, sensors, root_link, t_img, lead, cfg.camera_frame
             )
-            msgs = [
-                ("joint_states", t_sensor, positions_to_joint_state(fac, meta["joints"], t_sensor)),
-                (
-                    "tactile",
-                    t_sensor,
-                    readings_to_pointcloud2(readings, positions, root_link, t_sensor, fac),
-                ),
-                ("image", t_img, rgb_to_image(fac, arrays["rgb"], t_img, cfg.camera_frame)),
-                (
-                    "camera_info",
-                    t_img,
-                    intrinsics_to_camera_info(fac, intr, t_img, cfg.camera_frame),
-                ),
-                (
-                    "hand_mask",
-                    t_img,
-                    mask_to_image(fac, arrays["hand_mask"], t_img, cfg.camera_frame),
-                ),
-                (
-                    "object_mask",
-                    t_img,
-                    mask_to_image(fac, arrays["object_mask"], t_img, cfg.camera_frame),
-                ),
-            ]
-            for key, t, msg in msgs:
+            for key, msg in msgs.items():
+                t = stamp_ns(msg.header)
                 writer.write(conns[key], t, ts.serialize_cdr(msg, TOPICS[key][1]))
     (out / GROUND_TRUTH_FILE).write_text(json.dumps(meta, indent=1))
     if object_mesh is not None:

@@ -5,10 +5,17 @@ A thin shell over :class:`physgen_ros.pipeline.Reconstructor`:
 - configure: read the parameters, load the Stage A checkpoint and the hand; activate: create
   the subscriptions, the service and the timers; deactivate/cleanup undo them. Started from
   its console script it brings itself to active unless ``autostart`` is false.
-- Subscriptions (relative names, sensor-data QoS: best effort, keep last 5): ``camera/image``
-  (rectified: the ``image_rect`` convention), ``camera/camera_info``, ``masks/object``,
-  ``masks/hand`` (optional: without it the hand mask is rendered from FK), ``joint_states``,
-  ``tactile`` (optional: without it the reconstruction is touch-free and says so).
+- Subscriptions (relative names): ``camera/image`` (rectified: the ``image_rect``
+  convention), ``camera/camera_info``, ``masks/object``, ``masks/hand`` (optional: without it
+  the hand mask is rendered from FK), ``joint_states``, ``tactile`` (optional: without it the
+  reconstruction is touch-free and says so).
+- QoS per input: sensor data (best effort, keep last 5, volatile) by default, which hears
+  best-effort and reliable publishers alike and never holds a driver back. rclpy's standard
+  read-only parameters ``qos_overrides.<topic>.subscription.{reliability,history,depth}``
+  change it per input (``<topic>`` is the resolved name: ``/camera/image`` in the root
+  namespace), e.g. ``-p qos_overrides./camera/image.subscription.reliability:=reliable`` for
+  lossless delivery from a reliable publisher. They are declared on activate (``ros2 param
+  list`` shows them then); a bad value fails the activation.
 - Image, masks and camera_info are grouped by approximate time (``sync_slop``); joint_states
   and tactile are the latest at or before the image stamp within ``joint_max_age`` /
   ``tactile_max_age``.
@@ -27,6 +34,7 @@ from __future__ import annotations
 
 import threading
 import time
+import traceback
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import replace
 from typing import Any
@@ -38,13 +46,21 @@ from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.lifecycle import Node as LifecycleNode
 from rclpy.lifecycle import State, TransitionCallbackReturn
-from rclpy.qos import qos_profile_sensor_data
+from rclpy.qos import (
+    DurabilityPolicy,
+    HistoryPolicy,
+    QoSProfile,
+    ReliabilityPolicy,
+)
+from rclpy.qos_overriding_options import InvalidQosOverridesError, QoSOverridingOptions
+from rclpy.service import Service
+from rclpy.subscription import Subscription
 from sensor_msgs.msg import CameraInfo, Image, JointState, PointCloud2
 from shape_msgs.msg import Mesh
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import Marker
 
-from msg_adapters.reconstruction import mesh_to_marker, mesh_to_shape_msg, pose_to_msg
+from msg_adapters.reconstruction import mesh_to_marker_cdr, mesh_to_shape_msg_cdr, pose_to_msg
 from physgen_ros.hand_mount import pose_matrix
 from physgen_ros.observation_builder import IMAGE_KEYS, BuilderConfig, ObservationBuilder
 from physgen_ros.pipeline import Reconstruction, Reconstructor
@@ -68,6 +84,19 @@ PARAMETERS: dict[str, Any] = {
     "continuous": False,
     "max_rate": 0.5,  # [Hz] continuous mode
 }
+
+
+INPUT_DEPTH = 5
+
+
+def input_qos() -> QoSProfile:
+    """The inputs' default QoS: sensor data (best effort, keep last 5, volatile)."""
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=INPUT_DEPTH,
+        reliability=ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.VOLATILE,
+    )
 
 
 class ReconstructionNode(LifecycleNode):
@@ -94,6 +123,8 @@ class ReconstructionNode(LifecycleNode):
         self._rate_prev = (dict(self._counts), time.monotonic())
         self._failures: dict[str, int] = {}
         self._last_error = ""
+        self._healthy = True  # the latest request or input conversion succeeded
+        self._successes = 0
         self._last: Reconstruction | None = None
         self._last_latency_ms: float | None = None
 
@@ -145,51 +176,55 @@ class ReconstructionNode(LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     def on_activate(self, state: State) -> TransitionCallbackReturn:
-        sub = self.create_subscription
-        qos, g = qos_profile_sensor_data, self._group
-        self._handles = [
-            sub(Image, "camera/image", lambda m: self._on_image("image", m), qos, callback_group=g),
-            sub(
-                CameraInfo,
-                "camera/camera_info",
-                lambda m: self._on_image("camera_info", m),
-                qos,
-                callback_group=g,
-            ),
-            sub(
-                Image,
-                "masks/object",
-                lambda m: self._on_image("object_mask", m),
-                qos,
-                callback_group=g,
-            ),
-            sub(JointState, "joint_states", self._on_joints, qos, callback_group=g),
+        inputs = [
+            (Image, "camera/image", lambda m: self._on_image("image", m)),
+            (CameraInfo, "camera/camera_info", lambda m: self._on_image("camera_info", m)),
+            (Image, "masks/object", lambda m: self._on_image("object_mask", m)),
+            (JointState, "joint_states", self._on_joints),
+        ]
+        if self.p["use_hand_mask"]:
+            inputs.append((Image, "masks/hand", lambda m: self._on_image("hand_mask", m)))
+        if self.p["use_tactile"]:
+            inputs.append((PointCloud2, "tactile", self._on_tactile))
+        g = self._group
+        try:
+            for msg_type, topic, callback in inputs:
+                self._handles.append(
+                    self.create_subscription(
+                        msg_type,
+                        topic,
+                        callback,
+                        input_qos(),  # a fresh profile: the overrides modify it in place
+                        callback_group=g,
+                        qos_overriding_options=QoSOverridingOptions.with_default_policies(),
+                    )
+                )
+        except (RuntimeError, ValueError, InvalidQosOverridesError) as exc:
+            self.get_logger().error(f"activate failed: bad QoS override: {exc}")
+            self._destroy_handles()
+            return TransitionCallbackReturn.FAILURE
+        self._handles += [
             self.create_service(Trigger, "~/reconstruct", self._on_trigger, callback_group=g),
             self.create_timer(1.0, self._diagnostics, callback_group=g),
         ]
-        if self.p["use_hand_mask"]:
-            self._handles.append(
-                sub(
-                    Image,
-                    "masks/hand",
-                    lambda m: self._on_image("hand_mask", m),
-                    qos,
-                    callback_group=g,
-                )
-            )
-        if self.p["use_tactile"]:
-            self._handles.append(
-                sub(PointCloud2, "tactile", self._on_tactile, qos, callback_group=g)
-            )
         if self.p["continuous"]:
             period = 1.0 / max(float(self.p["max_rate"]), 1e-3)
             self._handles.append(self.create_timer(period, self._continuous, callback_group=g))
         return super().on_activate(state)
 
-    def on_deactivate(self, state: State) -> TransitionCallbackReturn:
+    def _destroy_handles(self) -> None:
+        # through the node, which also drops them from its lists (``handle.destroy()`` does not)
         for h in self._handles:
-            h.destroy()
+            if isinstance(h, Subscription):
+                self.destroy_subscription(h)
+            elif isinstance(h, Service):
+                self.destroy_service(h)
+            else:
+                self.destroy_timer(h)
         self._handles = []
+
+    def on_deactivate(self, state: State) -> TransitionCallbackReturn:
+        self._destroy_handles()
         return super().on_deactivate(state)
 
     def on_cleanup(self, state: State) -> TransitionCallbackReturn:
@@ -204,7 +239,7 @@ class ReconstructionNode(LifecycleNode):
     def _fail(self, kind: str, message: str) -> str:
         with self._stats_lock:
             self._failures[kind] = self._failures.get(kind, 0) + 1
-            self._last_error = message
+            self._last_error, self._healthy = f"{kind}: {message}", False
         self.get_logger().warning(message, throttle_duration_sec=5.0)
         return message
 
@@ -236,10 +271,20 @@ class ReconstructionNode(LifecycleNode):
             return False, self._fail("stale_or_missing_input", str(exc))
         except ValueError as exc:
             return False, self._fail("bad_input", str(exc))
-        self._publish(rec)
+        except Exception as exc:  # a bug must fail this request, not stop the executor
+            self.get_logger().error(f"reconstruction failed:\n{traceback.format_exc()}")
+            return False, self._fail(
+                "internal_error", f"internal error ({type(exc).__name__}: {exc}); see the log"
+            )
+        try:
+            self._publish(rec)
+        except ValueError as exc:
+            return False, self._fail("bad_output", f"cannot publish the reconstruction: {exc}")
         latency = (time.perf_counter() - t0) * 1e3
         with self._stats_lock:
             self._last, self._last_latency_ms = rec, latency
+            self._successes += 1
+            self._healthy = True
         return True, (
             f"reconstructed in {latency:.0f} ms: {len(rec.faces)} faces, "
             f"interpenetration {rec.interpenetration_cm3:.2f} cm³, touch "
@@ -247,8 +292,10 @@ class ReconstructionNode(LifecycleNode):
         )
 
     def _publish(self, rec: Reconstruction) -> None:
-        self.marker_pub.publish(mesh_to_marker(rec.vertices, rec.faces, rec.stamp_ns, rec.frame_id))
-        self.mesh_pub.publish(mesh_to_shape_msg(rec.vertices, rec.faces))
+        # serialised from numpy: no Python object per point (big meshes took seconds)
+        marker = mesh_to_marker_cdr(rec.vertices, rec.faces, rec.stamp_ns, rec.frame_id)
+        self.marker_pub.publish(marker)
+        self.mesh_pub.publish(mesh_to_shape_msg_cdr(rec.vertices, rec.faces))
         self.pose_pub.publish(pose_to_msg(rec.position, rec.quaternion, rec.stamp_ns, rec.frame_id))
 
     def _on_trigger(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
@@ -279,15 +326,26 @@ class ReconstructionNode(LifecycleNode):
         with self._stats_lock:
             counts, failures = dict(self._counts), dict(self._failures)
             last, latency, error = self._last, self._last_latency_ms, self._last_error
+            healthy, successes = self._healthy, self._successes
         prev, t_prev = self._rate_prev
         self._rate_prev = (counts, now)
         dt = max(now - t_prev, 1e-6)
         status = DiagnosticStatus(
             name=f"{self.get_name()}: reconstruction", hardware_id="physgen_ros"
         )
-        status.level = DiagnosticStatus.OK if not error else DiagnosticStatus.WARN
-        status.message = error or ("ready" if last is None else "last reconstruction ok")
+        # WARN while the newest event (request or input message) failed; OK again after a
+        # success, the counts and last_error keep the history.
+        status.level = DiagnosticStatus.OK if healthy else DiagnosticStatus.WARN
+        if not healthy:
+            status.message = error
+        else:
+            status.message = "ready" if last is None else "last reconstruction ok"
         values = {f"rate_{k}_hz": f"{(counts[k] - prev[k]) / dt:.1f}" for k in counts}
+        values.update(
+            successes=str(successes),
+            failures_total=str(sum(failures.values())),
+            last_error=error,
+        )
         values.update({f"failures_{k}": str(v) for k, v in failures.items()})
         if last is not None:
             values.update(

@@ -13,7 +13,9 @@ from msg_adapters.factory import RclpyFactory, RosbagsFactory, stamp_ns
 from msg_adapters.reconstruction import (
     marker_to_mesh,
     mesh_to_marker,
+    mesh_to_marker_cdr,
     mesh_to_shape_msg,
+    mesh_to_shape_msg_cdr,
     pose_to_msg,
     shape_msg_to_mesh,
 )
@@ -68,3 +70,41 @@ def test_bad_outputs_raise():
     m = Marker(type=Marker.LINE_LIST)
     with pytest.raises(ValueError, match="not TRIANGLE_LIST"):
         marker_to_mesh(m)
+
+
+@pytest.mark.parametrize("channels", [None, 3, 4])
+@pytest.mark.parametrize("frame_id", ["", "cam", "camera_color_optical_frame"])
+def test_cdr_bytes_are_the_message_serialised(channels, frame_id):
+    sphere = trimesh.creation.icosphere(subdivisions=2)
+    v, f = sphere.vertices, sphere.faces
+    rng = np.random.default_rng(0)
+    colors = None if channels is None else rng.random((len(v), channels))
+    cdr = mesh_to_marker_cdr(v, f, 123_456_789_012, frame_id, vertex_colors=colors)
+    # rosbags zeroes padding: byte-identical; rclpy's padding is uninitialised: compare messages
+    rb = mesh_to_marker(v, f, 123_456_789_012, frame_id, FACTORIES["rosbags"], vertex_colors=colors)
+    assert bytes(TS.serialize_cdr(rb, "visualization_msgs/msg/Marker")) == cdr
+    msg = mesh_to_marker(v, f, 123_456_789_012, frame_id, vertex_colors=colors)
+    assert deserialize_message(cdr, Marker) == deserialize_message(serialize_message(msg), Marker)
+    back = deserialize_message(cdr, Marker)
+    assert len(back.points) == 3 * len(f) and len(back.colors) == (
+        0 if colors is None else len(back.points)
+    )
+    pts, tris = marker_to_mesh(back)
+    np.testing.assert_array_equal(pts[tris], v[f])
+    mesh = deserialize_message(mesh_to_shape_msg_cdr(v, f), Mesh)
+    assert mesh == mesh_to_shape_msg(v, f)
+    v2, f2 = shape_msg_to_mesh(mesh)
+    np.testing.assert_array_equal(v2, v)
+    np.testing.assert_array_equal(f2, f)
+
+
+@pytest.mark.parametrize("backend", FACTORIES)
+def test_per_vertex_colours(backend):
+    rgb = np.tile([[1.0, 0.5, 0.0]], (len(BOX.vertices), 1))
+    msg = mesh_to_marker(BOX.vertices, BOX.faces, 0, "c", FACTORIES[backend], vertex_colors=rgb)
+    assert len(msg.colors) == len(msg.points)
+    assert (msg.colors[0].r, msg.colors[0].g, msg.colors[0].a) == (1.0, 0.5, 1.0)
+    with pytest.raises(ValueError, match="vertex_colors"):
+        mesh_to_marker(BOX.vertices, BOX.faces, 0, "c", vertex_colors=rgb[:3])
+    with pytest.raises(ValueError, match=r"\[0, 1\]"):
+        mesh_to_marker(BOX.vertices, BOX.faces, 0, "c", vertex_colors=rgb * 2)

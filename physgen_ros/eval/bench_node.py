@@ -1,0 +1,384 @@
+"""``physgen bench node``: the live reconstruction node over real DDS, as the robot runs it.
+
+The node runs in its own process (its console script, ``reconstruction_node``), in a private
+namespace so the bench cannot talk to a robot on the same ROS domain. A probe in this process
+streams a data-engine grasp sample (can seed 11, grasp seed 3, 320×240) on the six inputs at
+realistic rates — camera group 15 Hz, joint_states and tactile 100 Hz — and measures:
+
+- ``idle_cpu_percent``: the node process's CPU time (``/proc/<pid>/stat``, all threads) over
+  ``idle_s`` of streaming without requests, in percent of one core;
+- ``trigger_to_marker_ms_*``: from calling ``~/reconstruct`` to the Marker arriving at the
+  probe (raw bytes, no deserialisation), ``repeats`` times, 1 s apart, while the inputs keep
+  streaming;
+- ``peak_rss_mb``: the node process's peak resident memory (``VmHWM``) at the end.
+
+The model is the given checkpoint, else the shipped one; without a shipped checkpoint the
+node runs tiny untrained models (written to a temporary checkpoint) and ``model`` says so:
+then the timings are the node's overhead with a mesh of untrained size, not the real model's.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from physgen_ros.eval.benchmark import machine_info
+
+CAMERA_HZ, JOINTS_HZ, TACTILE_HZ = 15.0, 100.0, 100.0
+CAMERA_FRAME = "camera_color_optical_frame"
+START_TIMEOUT_S = 120.0  # node start: imports, checkpoint, hand model
+REQUEST_TIMEOUT_S = 600.0
+SETTLE_S = 2.0  # streaming before the idle window: the node's first callbacks import and warm up
+# Between requests, as a robot asks. A request the moment a long reconstruction ends can find
+# joint_states stale: the reconstruction starves the node's executor of the GIL, which then
+# takes one message per input per pass, so the newest image and joint_states it has seen can
+# be further apart than joint_max_age until it catches up (well under a second).
+REQUEST_GAP_S = 1.0
+
+
+def write_tiny_checkpoint(folder: str | Path, hand: str = "icub_left_hand_mk3") -> Path:
+    """A Stage A checkpoint folder of tiny untrained models (``vae_tiny``, ``flow_tiny``)."""
+    from physgen_ros.models.checkpoint import save_checkpoint
+    from physgen_ros.models.flow import FlowTransformer, flow_tiny
+    from physgen_ros.models.vae import StructureVAE, vae_tiny
+
+    folder = Path(folder)
+    save_checkpoint(folder / "vae", StructureVAE(vae_tiny()))
+    save_checkpoint(folder / "flow", FlowTransformer(flow_tiny()))
+    (folder / "stage_a.json").write_text(json.dumps({"hand": hand}))
+    return folder
+
+
+def bench_sample() -> tuple[Any, Any, dict, dict]:
+    """(hand, sensors, arrays, meta): one grasp sample of the data engine (can seed 11, grasp
+    seed 3) at the dataset's 320×240."""
+    import torch
+
+    from physgen_ros.data.grasps import GraspConfig, synthesize_grasps
+    from physgen_ros.data.samples import SampleConfig, grasp_samples
+    from physgen_ros.data.shapes import make_object
+    from physgen_ros.hand import HandModel
+    from physgen_ros.posed_sdf import build_object_volume
+    from physgen_ros.sensor_file import load_sensor_file
+
+    torch.manual_seed(0)
+    hand = HandModel.from_description()
+    sensors = load_sensor_file(hand.description.sensors_path())
+    obj = make_object("can", 11)
+    cfg = GraspConfig(candidates=12, steps=120, max_grasps=1)
+    grasp = synthesize_grasps(hand, sensors, obj.mesh, seed=3, cfg=cfg)[0]
+    # the object volume only feeds the sample's ground-truth SDF, which the node never sees
+    volume = build_object_volume(obj.mesh.vertices, obj.mesh.faces, resolution=48)
+    samples = grasp_samples(
+        obj, volume, grasp, 0, hand, sensors, 1, np.random.default_rng(0), SampleConfig()
+    )
+    arrays, meta = next(samples)
+    return hand, sensors, arrays, meta
+
+
+def _node_command() -> list[str]:
+    """The console script beside this interpreter (or on PATH); else the same via ``-c``."""
+    script = Path(sys.executable).with_name("reconstruction_node")
+    if not script.is_file():
+        found = shutil.which("reconstruction_node")
+        script = Path(found) if found else None
+    if script is not None:
+        return [sys.executable, str(script)]
+    code = "from physgen_ros.nodes.reconstruction_node import main; main()"
+    return [sys.executable, "-c", code]
+
+
+def _cpu_seconds(pid: int) -> float:
+    """User + system CPU time of a process, all its threads [s] (``/proc/<pid>/stat``)."""
+    stat = Path(f"/proc/{pid}/stat").read_text()
+    fields = stat[stat.rindex(")") + 2 :].split()  # after "pid (comm) "
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _peak_rss_mb(pid: int) -> float:
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmHWM:"):
+            return int(line.split()[1]) / 1024.0  # kB
+    raise RuntimeError(f"no VmHWM in /proc/{pid}/status")
+
+
+class _Probe:
+    """Publishers on the node's inputs, a raw Marker subscription, the service client and a
+    streaming thread, in a private rclpy context."""
+
+    def __init__(self, namespace: str, msgs: dict) -> None:
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.qos import qos_profile_sensor_data
+        from sensor_msgs.msg import CameraInfo, Image, JointState, PointCloud2
+        from std_srvs.srv import Trigger
+        from visualization_msgs.msg import Marker
+
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node("bench_probe", namespace=namespace, context=self.context)
+        types = {
+            "image": (Image, "camera/image"),
+            "camera_info": (CameraInfo, "camera/camera_info"),
+            "object_mask": (Image, "masks/object"),
+            "hand_mask": (Image, "masks/hand"),
+            "joint_states": (JointState, "joint_states"),
+            "tactile": (PointCloud2, "tactile"),
+        }
+        self.pubs = {
+            k: self.node.create_publisher(cls, topic, qos_profile_sensor_data)
+            for k, (cls, topic) in types.items()
+        }
+        self.msgs = msgs
+        self.markers: list[tuple[float, bytes]] = []
+        self.diagnostics: list[Any] = []
+        node_ns = f"{namespace}/reconstruction_node/"
+        self.node.create_subscription(
+            Marker,
+            node_ns + "object_marker",
+            lambda raw: self.markers.append((time.perf_counter(), raw)),
+            1,
+            raw=True,
+        )
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", self.diagnostics.append, 10)
+        self.client = self.node.create_client(Trigger, node_ns + "reconstruct")
+        self.trigger_type = Trigger
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self._spin = threading.Thread(target=self.executor.spin, daemon=True)
+        self._spin.start()
+        self._stop = threading.Event()
+        self._stream = threading.Thread(target=self._publish_loop, daemon=True)
+
+    def start_streaming(self) -> None:
+        self._stream.start()
+
+    def _publish_loop(self) -> None:
+        """Camera group, joints and tactile at their rates, stamped with the current time
+        (sensors a millisecond before the image, as in the bags)."""
+        periods = {
+            "camera": 1 / CAMERA_HZ,
+            "joint_states": 1 / JOINTS_HZ,
+            "tactile": 1 / TACTILE_HZ,
+        }
+        due = dict.fromkeys(periods, time.monotonic())
+        while not self._stop.is_set():
+            now = time.monotonic()
+            stamp = time.time_ns()
+            for stream, period in periods.items():
+                if now < due[stream]:
+                    continue
+                due[stream] += period
+                if stream == "camera":
+                    for key in ("image", "camera_info", "object_mask", "hand_mask"):
+                        self._publish(key, stamp)
+                else:
+                    self._publish(stream, stamp - 1_000_000)
+            time.sleep(max(0.0, min(due.values()) - time.monotonic()))
+
+    def _publish(self, key: str, stamp_ns: int) -> None:
+        msg = self.msgs[key]
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
+        self.pubs[key].publish(msg)
+
+    def trigger(self, timeout: float) -> Any:
+        future = self.client.call_async(self.trigger_type.Request())
+        deadline = time.monotonic() + timeout
+        while not future.done():
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"~/reconstruct did not answer within {timeout:.0f} s")
+            time.sleep(0.002)
+        return future.result()
+
+    def node_rates(self) -> dict[str, float]:
+        """Input rates the node reported on its last diagnostics [Hz]."""
+        for msg in reversed(self.diagnostics):
+            for status in msg.status:
+                if status.name.startswith("reconstruction_node"):
+                    return {
+                        kv.key[len("rate_") : -len("_hz")]: float(kv.value)
+                        for kv in status.values
+                        if kv.key.startswith("rate_")
+                    }
+        return {}
+
+    def close(self) -> None:
+        import rclpy
+
+        self._stop.set()
+        if self._stream.is_alive():
+            self._stream.join(timeout=5.0)
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.shutdown(context=self.context)
+
+
+def bench_node(
+    checkpoint: str | None = None,
+    repeats: int = 5,
+    steps: int | None = None,
+    *,
+    idle_s: float = 5.0,
+) -> dict:
+    """Benchmark the reconstruction node in its own process; one flat dict (a JSON line).
+
+    Keys: ``trigger_to_marker_ms_median``/``_min``/``_max``, ``service_ms_median`` (until the
+    service answered), ``idle_cpu_percent`` (of one core, over ``idle_s`` of streaming inputs),
+    ``peak_rss_mb``, ``faces`` (of the last mesh), ``model`` (which checkpoint, or the tiny
+    untrained fallback), ``steps`` (None: the node's default), ``node_input_rates_hz`` (as
+    the node counted them while idle), plus machine facts.
+    """
+    from scipy.spatial.transform import Rotation
+
+    from msg_adapters.factory import RclpyFactory
+    from physgen_ros.data.bags import sample_messages
+    from physgen_ros.resources import default_checkpoint
+
+    if repeats < 1:
+        raise ValueError(f"repeats must be ≥ 1, got {repeats}")
+    if steps is not None and steps < 1:
+        raise ValueError(f"steps must be ≥ 1, got {steps}")
+    with tempfile.TemporaryDirectory(prefix="physgen_bench_node_") as tmp:
+        tmp = Path(tmp)
+        # Step 1: the model
+        if checkpoint is not None:
+            model, path = f"checkpoint {checkpoint}", Path(checkpoint)
+        else:
+            try:
+                path = default_checkpoint()
+                model = f"shipped checkpoint {path}"
+            except FileNotFoundError:
+                path = write_tiny_checkpoint(tmp / "tiny")
+                model = "tiny untrained models (no shipped checkpoint yet)"
+
+        # Step 2: the sample and its messages; the node's mount is the sample's
+        hand, sensors, arrays, meta = bench_sample()
+        root = np.asarray(meta["camera_T_root"])
+        params: dict[str, Any] = {
+            "checkpoint": str(path),
+            "camera_T_root_xyz": root[:3, 3].tolist(),
+            "camera_T_root_rpy": Rotation.from_matrix(root[:3, :3]).as_euler("xyz").tolist(),
+        }
+        if steps is not None:
+            params["steps"] = int(steps)
+        params_file = tmp / "params.yaml"
+        params_file.write_text(yaml.safe_dump({"/**": {"ros__parameters": params}}))
+        msgs = sample_messages(
+            RclpyFactory(),
+            arrays,
+            meta,
+            sensors,
+            hand.root_link,
+            time.time_ns(),
+            1_000_000,
+            CAMERA_FRAME,
+        )
+
+        # Step 3: the node in its own process, in a namespace of its own
+        namespace = f"/physgen_bench_{os.getpid()}"
+        cmd = [
+            *_node_command(),
+            "--ros-args",
+            "-r",
+            f"__ns:={namespace}",
+            "--params-file",
+            str(params_file),
+        ]
+        log_path = tmp / "node.log"
+        with log_path.open("w") as log:
+            proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT)
+        probe = None
+        try:
+            probe = _Probe(namespace, msgs)
+            if not probe.client.wait_for_service(timeout_sec=START_TIMEOUT_S):
+                raise RuntimeError(f"the node did not start; its log:\n{_tail(log_path)}")
+            probe.start_streaming()
+
+            # Step 4: idle CPU with the inputs streaming
+            time.sleep(SETTLE_S)
+            cpu0, t0 = _cpu_seconds(proc.pid), time.monotonic()
+            time.sleep(idle_s)
+            cpu1, t1 = _cpu_seconds(proc.pid), time.monotonic()
+            idle_cpu = 100.0 * (cpu1 - cpu0) / (t1 - t0)
+            rates = probe.node_rates()
+
+            # Step 5: trigger → Marker received
+            latencies, service_ms = [], []
+            for i in range(repeats):
+                if i:
+                    time.sleep(REQUEST_GAP_S)
+                n_before = len(probe.markers)
+                start = time.perf_counter()
+                answer = probe.trigger(REQUEST_TIMEOUT_S)
+                service_ms.append((time.perf_counter() - start) * 1e3)
+                if not answer.success:
+                    raise RuntimeError(
+                        f"the node refused the request: {answer.message}\n{_tail(log_path)}"
+                    )
+                deadline = time.monotonic() + 60.0
+                while len(probe.markers) == n_before:
+                    if time.monotonic() > deadline:
+                        raise TimeoutError("the Marker did not arrive within 60 s")
+                    time.sleep(0.001)
+                latencies.append((probe.markers[n_before][0] - start) * 1e3)
+            peak_rss = _peak_rss_mb(proc.pid)
+            faces = _marker_faces(probe.markers[-1][1])
+        finally:
+            if probe is not None:
+                probe.close()
+            _stop(proc)
+
+    return {
+        "bench": "node",
+        "model": model,
+        "steps": steps,
+        "repeats": repeats,
+        "trigger_to_marker_ms_median": round(float(np.median(latencies)), 1),
+        "trigger_to_marker_ms_min": round(float(np.min(latencies)), 1),
+        "trigger_to_marker_ms_max": round(float(np.max(latencies)), 1),
+        "service_ms_median": round(float(np.median(service_ms)), 1),
+        "idle_cpu_percent": round(idle_cpu, 1),
+        "idle_window_s": round(t1 - t0, 2),
+        "input_rates_hz": {"camera": CAMERA_HZ, "joint_states": JOINTS_HZ, "tactile": TACTILE_HZ},
+        "node_input_rates_hz": rates,
+        "peak_rss_mb": round(peak_rss, 1),
+        "faces": faces,
+        "image": f"{arrays['rgb'].shape[1]}x{arrays['rgb'].shape[0]}",
+        "node_process": "subprocess (reconstruction_node console script)",
+        **machine_info(),
+    }
+
+
+def _marker_faces(raw: bytes) -> int:
+    from rclpy.serialization import deserialize_message
+    from visualization_msgs.msg import Marker
+
+    return len(deserialize_message(raw, Marker).points) // 3
+
+
+def _tail(log_path: Path, n: int = 2000) -> str:
+    return log_path.read_text(errors="replace")[-n:]
+
+
+def _stop(proc: subprocess.Popen) -> None:
+    """SIGINT (the node's clean shutdown), then SIGKILL if it lingers."""
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout=15.0)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
