@@ -179,6 +179,8 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     cfg = EvalConfig.from_dict(data)
     if args.quick:
         cfg = replace(cfg, max_samples=min(cfg.max_samples or 6, 6), seeds=cfg.seeds[:1])
+    if args.no_noise:
+        cfg = replace(cfg, noise=())
     reconstructor = None
     if any(m.startswith("ours") for m in cfg.methods):
         from physgen_ros.pipeline import Reconstructor
@@ -200,7 +202,14 @@ def _bench_registry() -> dict[str, Callable[[argparse.Namespace], dict]]:
         "hand-sdf": lambda a: bench_hand.bench_hand_sdf(repeats=max(a.repeats, 1)),
         "data": lambda a: benchmark.bench_data(),
         "stage-a": lambda a: benchmark.bench_stage_a(a.checkpoint, repeats=a.repeats),
+        "node": _bench_node,
     }
+
+
+def _bench_node(args: argparse.Namespace) -> dict:
+    from physgen_ros.eval.bench_node import bench_node
+
+    return bench_node(args.checkpoint, repeats=args.repeats, steps=args.steps)
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
@@ -209,7 +218,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
-BENCH_NAMES = ("sdf", "hand-sdf", "data", "stage-a")
+BENCH_NAMES = ("sdf", "hand-sdf", "data", "stage-a", "node")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -311,6 +320,9 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--config", required=True, help="config/eval_full.yaml or eval_quick.yaml")
     ev.add_argument("--out", required=True)
     ev.add_argument("--quick", action="store_true", help="≤ 6 samples, one seed")
+    ev.add_argument(
+        "--no-noise", action="store_true", help="clean inputs only (skip the config's noise runs)"
+    )
     ev.set_defaults(func=_cmd_eval)
 
     train = sub.add_parser("train", help="train a model (resumes from its out folder)")
@@ -333,7 +345,8 @@ def build_parser() -> argparse.ArgumentParser:
     bench = sub.add_parser("bench", help="run a benchmark; prints one JSON line")
     bench.add_argument("name", choices=BENCH_NAMES)
     bench.add_argument("--repeats", type=int, default=5, help="timed repetitions")
-    bench.add_argument("--checkpoint", default=None, help="stage-a: Stage A folder")
+    bench.add_argument("--checkpoint", default=None, help="stage-a, node: Stage A folder")
+    bench.add_argument("--steps", type=int, default=None, help="node: sampler steps")
     bench.set_defaults(func=_cmd_bench)
     return parser
 
