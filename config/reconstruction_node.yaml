@@ -23,7 +23,7 @@
     sync_slop: 0.05             # [s] image / masks / camera_info stamps
     joint_max_age: 0.2          # [s] joint_states at most this much older than the image
     tactile_max_age: 0.2        # [s] tactile likewise
-    steps: 25                   # Euler steps
+    steps: 0                    # Euler steps; 0: the checkpoint's default (stage_a.json)
     k: 1                        # best of K seeds
     seed: 42
     guidance: true              # physics guidance during sampling

@@ -77,7 +77,7 @@ PARAMETERS: dict[str, Any] = {
     "sync_slop": 0.05,  # [s] image / masks / camera_info
     "joint_max_age": 0.2,  # [s] before the image stamp
     "tactile_max_age": 0.2,
-    "steps": 25,
+    "steps": 0,  # Euler steps; 0: the checkpoint's default (stage_a.json)
     "k": 1,
     "seed": 42,
     "guidance": True,
@@ -136,7 +136,9 @@ class ReconstructionNode(LifecycleNode):
             rec = self._injected or Reconstructor.from_checkpoint(
                 p["checkpoint"] or _shipped_checkpoint()
             )
-            sampler = replace(rec.cfg.sampler, steps=int(p["steps"]))
+            sampler = rec.cfg.sampler
+            if int(p["steps"]) > 0:
+                sampler = replace(sampler, steps=int(p["steps"]))
             sampler = replace(
                 sampler, guidance=replace(sampler.guidance, enabled=bool(p["guidance"]))
             )
