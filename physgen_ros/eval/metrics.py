@@ -27,7 +27,9 @@ does, has the same limit)
     - Voxel IoU: solid occupancy (ray parity for closed meshes, else generalised winding
       number > ½) at the centres of a lattice of pitch 1/64 (64 cells across the ground
       truth's longest side, the paper's R), extended beyond the unit cube wherever the
-      prediction reaches.
+      prediction reaches. The parity is taken along the lattice's z columns, one ray per
+      column for all its cells (exact, float64; ≈ 0.1 s for a 10⁵-face marching-cubes mesh
+      over 3·10⁶ cells, where a ray per cell took 15 s).
     - EMD: exact optimal bijection (``linear_sum_assignment``) between 2048 samples of each
       surface, mean unsquared matched distance. Sampling floor measured on identical meshes
       (2048 points, 3 seeds): sphere 0.037–0.048, cube 0.057–0.060, against table values
@@ -45,6 +47,7 @@ same inputs and seed give the same numbers.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Any
 
@@ -85,6 +88,15 @@ class _Mesh:
     faces: np.ndarray  # (F, 3), only faces with positive area
     normals: np.ndarray  # (F, 3) unit face normals
     areas: np.ndarray  # (F,)
+    input_faces: np.ndarray  # (F₀, 3) the faces as given, zero-area ones included
+
+    @functools.cached_property
+    def closed(self) -> bool:
+        """Every edge of the *input* faces is shared by exactly two faces (trimesh's
+        ``is_watertight``). Judged before the zero-area faces go: dropping them leaves the
+        surface (as a point set) unchanged but their edges unpaired. Lazy: ≈ 1.4 s at 10⁶ faces,
+        and only the voxel IoU needs it."""
+        return bool(trimesh.Trimesh(self.vertices, self.input_faces, process=False).is_watertight)
 
 
 def _prepare(vertices: Any, faces: Any, name: str) -> _Mesh:
@@ -99,7 +111,7 @@ def _prepare(vertices: Any, faces: Any, name: str) -> _Mesh:
     keep = double_area > 1e-12 * float(np.ptp(v, axis=0).max()) ** 2
     if not keep.any():
         raise ValueError(f"{name}: no triangle has a positive area")
-    return _Mesh(v, f[keep], cross[keep] / double_area[keep, None], 0.5 * double_area[keep])
+    return _Mesh(v, f[keep], cross[keep] / double_area[keep, None], 0.5 * double_area[keep], f)
 
 
 def is_valid_mesh(vertices: Any, faces: Any) -> bool:
@@ -125,13 +137,15 @@ def _sample(mesh: _Mesh, count: int, rng: np.random.Generator) -> tuple[np.ndarr
     if int(count) != count or count < 1:
         raise ValueError(f"sample count must be a positive integer, got {count}")
     cdf = np.cumsum(mesh.areas)
-    face = np.minimum(np.searchsorted(cdf, rng.random(count) * cdf[-1], side="right"),
-                      len(cdf) - 1)
+    face = np.minimum(np.searchsorted(cdf, rng.random(count) * cdf[-1], side="right"), len(cdf) - 1)
     r1, r2 = rng.random((2, count))
     s = np.sqrt(r1)  # √r₁ makes the barycentric samples uniform over each triangle
     tri = mesh.vertices[mesh.faces[face]]
-    pts = (1 - s)[:, None] * tri[:, 0] + (s * (1 - r2))[:, None] * tri[:, 1] \
+    pts = (
+        (1 - s)[:, None] * tri[:, 0]
+        + (s * (1 - r2))[:, None] * tri[:, 1]
         + (s * r2)[:, None] * tri[:, 2]
+    )
     return pts, face
 
 
@@ -189,15 +203,23 @@ class _Pair:
         self.gt_m = _prepare(gt_vertices, gt_faces, "ground truth")
         self.norm = shape_normalization(self.gt_m.vertices)
         self.pred, self.gt = (
-            _Mesh(self.norm.apply(m.vertices), m.faces, m.normals, m.areas / self.norm.scale**2)
+            _Mesh(
+                self.norm.apply(m.vertices),
+                m.faces,
+                m.normals,
+                m.areas / self.norm.scale**2,
+                m.input_faces,
+            )
             for m in (self.pred_m, self.gt_m)
         )
 
     def surface_terms(self, n_points: int, seed: int) -> tuple[np.ndarray, ...]:
         """Point-to-surface distances [normalised units] and |n · n'| in both directions."""
         out = []
-        for src, dst, stream in ((self.pred, self.gt, _STREAM_PRED),
-                                 (self.gt, self.pred, _STREAM_GT)):
+        for src, dst, stream in (
+            (self.pred, self.gt, _STREAM_PRED),
+            (self.gt, self.pred, _STREAM_GT),
+        ):
             pts, face = _sample(src, n_points, _rng(seed, stream))
             sq, closest_face, _ = igl.point_mesh_squared_distance(pts, dst.vertices, dst.faces)
             closest_face = np.asarray(closest_face).reshape(-1)
@@ -207,22 +229,38 @@ class _Pair:
 
 
 # ------------------------------------------------------------------- shape metrics
-def chamfer_distance(pred_vertices: Any, pred_faces: Any, gt_vertices: Any, gt_faces: Any, *,
-                     squared: bool = True, n_points: int = N_SURFACE_POINTS,
-                     seed: int = 0) -> float:
+def chamfer_distance(
+    pred_vertices: Any,
+    pred_faces: Any,
+    gt_vertices: Any,
+    gt_faces: Any,
+    *,
+    squared: bool = True,
+    n_points: int = N_SURFACE_POINTS,
+    seed: int = 0,
+) -> float:
     """Chamfer distance in normalised units (module docstring): squared by default, the
     table's CD; ``squared=False`` gives the L1 variant. Meshes in the camera frame [m]."""
     d_p, _, d_g, _ = _Pair(pred_vertices, pred_faces, gt_vertices, gt_faces).surface_terms(
-        n_points, seed)
+        n_points, seed
+    )
     power = 2 if squared else 1
     return float(0.5 * (np.mean(d_p**power) + np.mean(d_g**power)))
 
 
-def normal_consistency(pred_vertices: Any, pred_faces: Any, gt_vertices: Any, gt_faces: Any, *,
-                       n_points: int = N_SURFACE_POINTS, seed: int = 0) -> float:
+def normal_consistency(
+    pred_vertices: Any,
+    pred_faces: Any,
+    gt_vertices: Any,
+    gt_faces: Any,
+    *,
+    n_points: int = N_SURFACE_POINTS,
+    seed: int = 0,
+) -> float:
     """Normal consistency in [0, 1] (1: parallel normals everywhere); meshes in metres."""
     _, n_p, _, n_g = _Pair(pred_vertices, pred_faces, gt_vertices, gt_faces).surface_terms(
-        n_points, seed)
+        n_points, seed
+    )
     return float(0.5 * (n_p.mean() + n_g.mean()))
 
 
@@ -232,28 +270,23 @@ def _fscore(d_p: np.ndarray, d_g: np.ndarray, threshold: float) -> tuple[float, 
     return (2 * precision * recall / total if total > 0 else 0.0), precision, recall
 
 
-def fscore(pred_vertices: Any, pred_faces: Any, gt_vertices: Any, gt_faces: Any, *,
-           threshold: float = FSCORE_THRESHOLD, n_points: int = N_SURFACE_POINTS,
-           seed: int = 0) -> float:
+def fscore(
+    pred_vertices: Any,
+    pred_faces: Any,
+    gt_vertices: Any,
+    gt_faces: Any,
+    *,
+    threshold: float = FSCORE_THRESHOLD,
+    n_points: int = N_SURFACE_POINTS,
+    seed: int = 0,
+) -> float:
     """F-score at ``threshold`` normalised units (0.02 = 2 % of the GT's longest side)."""
     if not np.isfinite(threshold) or threshold <= 0:
         raise ValueError(f"threshold must be positive, got {threshold}")
     d_p, _, d_g, _ = _Pair(pred_vertices, pred_faces, gt_vertices, gt_faces).surface_terms(
-        n_points, seed)
+        n_points, seed
+    )
     return _fscore(d_p, d_g, threshold)[0]
-
-
-def _inside(mesh: _Mesh, points: np.ndarray) -> np.ndarray:
-    """Solid occupancy of ``points``.
-
-    Closed manifold meshes: ray parity with embree. Otherwise the generalised winding number
-    > ½, robust to holes. (The fast winding number alone is slow on meshes of few long
-    triangles, e.g. a 512-face cylinder: 4 s per 100k points against 0.15 s with rays.)
-    """
-    tm = trimesh.Trimesh(mesh.vertices, mesh.faces, process=False)
-    if tm.is_watertight:
-        return np.asarray(tm.contains(points), dtype=bool)
-    return igl.fast_winding_number(mesh.vertices, mesh.faces, points) > 0.5
 
 
 def _cell_range(mesh: _Mesh, pitch: float) -> tuple[np.ndarray, np.ndarray]:
@@ -263,47 +296,139 @@ def _cell_range(mesh: _Mesh, pitch: float) -> tuple[np.ndarray, np.ndarray]:
     return lo, np.maximum(hi, lo)
 
 
-def _cells_inside(mesh: _Mesh, pitch: float) -> np.ndarray:
-    """Centres of the lattice cells inside ``mesh``, ``(K, 3)``.
+def _edge_sides(
+    q: np.ndarray, a: np.ndarray, b: np.ndarray, px: np.ndarray, py: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Side of the column ``(px, py)`` w.r.t. the projected edges ``a → b``: (value, sign).
 
-    Queried in blocks of z-slabs of at most ``_CHUNK`` points: each igl call rebuilds its
-    tree, so one call per slab would cost more than the queries.
+    The value is the 2-D edge function ``(B − A) × (p − A)``, evaluated with the endpoints in
+    index order and negated for reversed edges, so the two faces of a shared edge get exactly
+    opposite values. The sign breaks ties by simulation of simplicity: the column is moved by
+    an infinitesimal ``(ε, ε²)``, so a column through an edge or a vertex crosses exactly one
+    of the faces there (and a face of zero projected area none).
     """
-    lo, hi = _cell_range(mesh, pitch)
-    yy, xx = np.meshgrid(np.arange(lo[1], hi[1]), np.arange(lo[0], hi[0]), indexing="ij")
-    slab = np.stack([xx.ravel(), yy.ravel()], axis=1)
-    if len(slab) == 0 or hi[2] <= lo[2]:
-        return np.zeros((0, 3))  # a shape thinner than a cell holds no cell centre
-    per_block = max(1, _CHUNK // len(slab))
-    found = []
-    for z0 in range(lo[2], hi[2], per_block):
-        zs = np.arange(z0, min(z0 + per_block, hi[2]))
-        idx = np.concatenate([np.tile(slab, (len(zs), 1)),
-                              np.repeat(zs, len(slab))[:, None]], axis=1)
-        centres = (idx + 0.5) * pitch - 0.5
-        found.append(centres[_inside(mesh, centres)])
-    return np.concatenate(found)
+    flip = a > b
+    lo_v, hi_v = np.where(flip, b, a), np.where(flip, a, b)
+    ax, ay, bx, by = q[lo_v, 0], q[lo_v, 1], q[hi_v, 0], q[hi_v, 1]
+    value = (bx - ax) * (py - ay) - (by - ay) * (px - ax)
+    sign = np.sign(value)
+    sign = np.where(sign == 0, np.sign(ay - by), sign)  # d/dε of the edge function
+    sign = np.where(sign == 0, np.sign(bx - ax), sign)  # d/dε² of it
+    factor = np.where(flip, -1.0, 1.0)
+    return value * factor, sign * factor
+
+
+def _column_parity(mesh: _Mesh, pitch: float, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Ray parity of the lattice centres with indices in [lo, hi), ``(nx, ny, nz)`` bool.
+
+    One ray per lattice column along +z: each face is rasterised onto the column centres
+    inside its x–y box (:func:`_edge_sides`), the crossing height interpolated, and a centre
+    is inside when an odd number of crossings lies below it. The same definition as casting
+    a ray per point (parity is direction-independent for a closed mesh), in float64 and in
+    ``O(faces + cells)`` instead of one ray per cell.
+    """
+    n = hi - lo
+    if np.any(n <= 0):
+        return np.zeros(np.maximum(n, 0), bool)
+    q = (mesh.vertices + 0.5) / pitch - 0.5  # lattice units: cell centres at integers
+    f = mesh.faces
+    tri = q[f]  # (F, 3, 3)
+    x0 = np.maximum(np.ceil(tri[:, :, 0].min(axis=1)), lo[0]).astype(np.int64)
+    x1 = np.minimum(np.floor(tri[:, :, 0].max(axis=1)), hi[0] - 1).astype(np.int64)
+    y0 = np.maximum(np.ceil(tri[:, :, 1].min(axis=1)), lo[1]).astype(np.int64)
+    y1 = np.minimum(np.floor(tri[:, :, 1].max(axis=1)), hi[1] - 1).astype(np.int64)
+    wx, wy = np.maximum(x1 - x0 + 1, 0), np.maximum(y1 - y0 + 1, 0)
+    count = wx * wy  # candidate columns of each face
+    faces_hit = np.nonzero(count)[0]
+    ends = np.cumsum(count[faces_hit])
+    crossings = np.zeros((n[0] * n[1] * (n[2] + 1),), np.int64)
+    # faces in blocks of about _CHUNK (face, column) pairs: bounds memory
+    splits = np.searchsorted(ends, np.arange(_CHUNK, ends[-1], _CHUNK)) if len(ends) else []
+    for block in np.split(faces_hit, splits):
+        if len(block) == 0:
+            continue
+        t = np.repeat(block, count[block])
+        offset = np.arange(len(t)) - np.repeat(np.cumsum(count[block]) - count[block], count[block])
+        px = (x0[t] + offset // wy[t]).astype(np.float64)
+        py = (y0[t] + offset % wy[t]).astype(np.float64)
+        sides = [_edge_sides(q, f[t, k], f[t, (k + 1) % 3], px, py) for k in range(3)]
+        hit = (sides[0][1] == sides[1][1]) & (sides[1][1] == sides[2][1]) & (sides[0][1] != 0)
+        t, px, py = t[hit], px[hit], py[hit]
+        e01, e12, e20 = (v[hit] for v, _ in sides)
+        total = e01 + e12 + e20  # twice the signed projected area
+        z = tri[t, :, 2]
+        height = np.where(
+            total != 0,
+            (e12 * z[:, 0] + e20 * z[:, 1] + e01 * z[:, 2]) / np.where(total != 0, total, 1.0),
+            z.mean(axis=1),
+        )
+        # a crossing at height h lies below the centres k ≥ ⌊h⌋ + 1
+        k = np.clip(np.floor(height).astype(np.int64) + 1 - lo[2], 0, n[2])
+        col = (px.astype(np.int64) - lo[0]) * n[1] + (py.astype(np.int64) - lo[1])
+        crossings += np.bincount(col * (n[2] + 1) + k, minlength=len(crossings))
+    below = np.cumsum(crossings.reshape(n[0], n[1], n[2] + 1)[:, :, : n[2]], axis=2)
+    return (below & 1).astype(bool)
+
+
+def _occupancy(
+    mesh: _Mesh, pitch: float, lo: np.ndarray, hi: np.ndarray, where: np.ndarray | None = None
+) -> np.ndarray:
+    """Solid occupancy of the lattice centres with indices in [lo, hi), ``(nx, ny, nz)`` bool.
+
+    Closed meshes: ray parity (:func:`_column_parity`). Otherwise the generalised winding
+    number > ½, robust to holes, queried only at the centres in ``where`` when given (it
+    costs ≈ 9 s per 10⁶ points on a 10⁵-face mesh).
+    """
+    if mesh.closed:
+        return _column_parity(mesh, pitch, lo, hi)
+    n = np.maximum(hi - lo, 0)
+    out = np.zeros(n, bool)
+    idx = np.argwhere(np.ones(n, bool) if where is None else where)
+    for i in range(0, len(idx), _CHUNK):
+        part = idx[i : i + _CHUNK]
+        centres = (part + lo + 0.5) * pitch - 0.5
+        inside = igl.fast_winding_number(mesh.vertices, mesh.faces, centres) > 0.5
+        out[tuple(part[inside].T)] = True
+    return out
 
 
 def _voxel_iou(pair: _Pair, resolution: int) -> float:
     pitch = 1.0 / resolution
-    gt_cells = _cells_inside(pair.gt, pitch)
-    if len(gt_cells) == 0:
+    g_lo, g_hi = _cell_range(pair.gt, pitch)
+    gt_occ = _occupancy(pair.gt, pitch, g_lo, g_hi)
+    n_gt = int(np.count_nonzero(gt_occ))
+    if n_gt == 0:
         raise ValueError("the ground-truth mesh encloses no voxel centre: is it closed?")
-    inter = int(np.count_nonzero(_inside(pair.pred, gt_cells)))
     lo, hi = _cell_range(pair.pred, pitch)
     if np.prod(hi - lo) <= MAX_VOXEL_CELLS:
-        n_pred = len(_cells_inside(pair.pred, pitch))
+        pred_occ = _occupancy(pair.pred, pitch, lo, hi)
+        n_pred = int(np.count_nonzero(pred_occ))
+        # the prediction's cells on the ground truth's box
+        a, b = np.maximum(lo, g_lo), np.minimum(hi, g_hi)
+        if np.any(b <= a):
+            return 0.0
+        p_part = pred_occ[tuple(slice(s, e) for s, e in zip(a - lo, b - lo, strict=True))]
+        g_part = gt_occ[tuple(slice(s, e) for s, e in zip(a - g_lo, b - g_lo, strict=True))]
+        inter = int(np.count_nonzero(p_part & g_part))
     else:
+        inter = int(
+            np.count_nonzero(_occupancy(pair.pred, pitch, g_lo, g_hi, where=gt_occ) & gt_occ)
+        )
         # Enclosed volume by the divergence theorem, in cells (exact for closed meshes).
         tri = pair.pred.vertices[pair.pred.faces]
         volume = abs(np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])).sum()) / 6
         n_pred = max(volume / pitch**3, inter)
-    return inter / (n_pred + len(gt_cells) - inter)
+    return inter / (n_pred + n_gt - inter)
 
 
-def voxel_iou(pred_vertices: Any, pred_faces: Any, gt_vertices: Any, gt_faces: Any, *,
-              resolution: int = VOXEL_RESOLUTION) -> float:
+def voxel_iou(
+    pred_vertices: Any,
+    pred_faces: Any,
+    gt_vertices: Any,
+    gt_faces: Any,
+    *,
+    resolution: int = VOXEL_RESOLUTION,
+) -> float:
     """Volumetric IoU of the two solids on the normalised lattice (module docstring)."""
     if int(resolution) != resolution or resolution < 2:
         raise ValueError(f"resolution must be an integer ≥ 2, got {resolution}")
@@ -330,8 +455,15 @@ def _emd(pair: _Pair, n_points: int, seed: int) -> float:
     return earth_movers_distance(pts_p, pts_g)
 
 
-def shape_emd(pred_vertices: Any, pred_faces: Any, gt_vertices: Any, gt_faces: Any, *,
-              n_points: int = N_EMD_POINTS, seed: int = 0) -> float:
+def shape_emd(
+    pred_vertices: Any,
+    pred_faces: Any,
+    gt_vertices: Any,
+    gt_faces: Any,
+    *,
+    n_points: int = N_EMD_POINTS,
+    seed: int = 0,
+) -> float:
     """EMD between surface samples of the two meshes, normalised units."""
     return _emd(_Pair(pred_vertices, pred_faces, gt_vertices, gt_faces), n_points, seed)
 
@@ -407,8 +539,9 @@ def _check_grid(sdf: Any, placement: GridPlacement, name: str) -> np.ndarray:
     return s
 
 
-def interpenetration_volume_cm3(object_sdf: Any, hand_sdf: Any, placement: GridPlacement,
-                                supersample: int = 1) -> float:
+def interpenetration_volume_cm3(
+    object_sdf: Any, hand_sdf: Any, placement: GridPlacement, supersample: int = 1
+) -> float:
     """Volume inside both the object and the hand [cm³].
 
     Parameters
@@ -453,8 +586,9 @@ def interpenetration_volume_cm3(object_sdf: Any, hand_sdf: Any, placement: GridP
     return count * (placement.voxel_size / k) ** 3 * 1e6
 
 
-def contact_residuals_mm(object_sdf: Any, contact_points: Any,
-                         placement: GridPlacement) -> np.ndarray:
+def contact_residuals_mm(
+    object_sdf: Any, contact_points: Any, placement: GridPlacement
+) -> np.ndarray:
     """|S_o| at each contact point [mm], trilinearly interpolated.
 
     Parameters
@@ -480,7 +614,8 @@ def contact_residuals_mm(object_sdf: Any, contact_points: Any,
     return np.abs(values) * placement.half_extent * 1000.0
 
 
-def mean_contact_residual_mm(object_sdf: Any, contact_points: Any,
-                             placement: GridPlacement) -> float:
+def mean_contact_residual_mm(
+    object_sdf: Any, contact_points: Any, placement: GridPlacement
+) -> float:
     """Mean of :func:`contact_residuals_mm` over the contacts [mm]."""
     return float(contact_residuals_mm(object_sdf, contact_points, placement).mean())

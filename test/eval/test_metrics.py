@@ -9,6 +9,7 @@ Closed forms used below (point-to-surface distances, derivations in the comments
   and P(|ρ − r| < τ) = τ / d (τ ≤ d) — precision = recall = F-score.
 """
 
+import igl
 import numpy as np
 import pytest
 import trimesh
@@ -17,6 +18,9 @@ from scipy.spatial.transform import Rotation
 from physgen_ros.eval.metrics import (
     FSCORE_THRESHOLD,
     MAX_VOXEL_CELLS,
+    _cell_range,
+    _column_parity,
+    _prepare,
     chamfer_distance,
     contact_residuals_mm,
     earth_movers_distance,
@@ -146,8 +150,9 @@ def test_voxel_iou_of_overlapping_boxes():
     t = np.array([0.0123, -0.0071, 0.0])
     pred = box(extents, CENTER + t)
     inter = (0.10 - abs(t[0])) * (0.08 - abs(t[1])) * 0.06
-    assert voxel_iou(*pred, *gt) == pytest.approx(inter / (2 * 0.10 * 0.08 * 0.06 - inter),
-                                                  abs=0.02)
+    assert voxel_iou(*pred, *gt) == pytest.approx(
+        inter / (2 * 0.10 * 0.08 * 0.06 - inter), abs=0.02
+    )
     # Disjoint boxes; a prediction thinner than a cell.
     assert voxel_iou(*box(extents, CENTER + [0.2, 0, 0]), *gt) == 0.0
     assert voxel_iou(*box((0.0005, 0.0005, 0.0005), CENTER + [0.0007, 0, 0]), *gt) == 0.0
@@ -159,6 +164,59 @@ def test_voxel_iou_of_a_huge_prediction_uses_its_volume():
     cells = np.prod(np.array([0.40, 0.32, 0.24]) / (0.10 / 64))
     assert cells > MAX_VOXEL_CELLS  # the volume fallback path
     assert voxel_iou(*pred, *gt) == pytest.approx(1 / 64, rel=0.02)
+
+
+def _lattice_mesh(vertices_q, faces, pitch):
+    """A mesh given in lattice units (cell centres at integers) as a prepared `_Mesh`."""
+    return _prepare((np.asarray(vertices_q, float) + 0.5) * pitch - 0.5, faces, "mesh")
+
+
+def test_column_parity_through_edges_and_vertices():
+    # Columns run exactly through the vertices and edges of these solids (corners on lattice
+    # centres, z faces between centres); ties go to the face the column would enter when moved
+    # by (ε, ε²), so the counts are exact and no column ends inside the solid.
+    pitch = 1 / 64
+    m = trimesh.creation.box((2, 2, 2))
+    faces = m.faces
+    lo, hi = np.array([-12, -12, -8]), np.array([13, 13, 9])
+    cols = np.stack(
+        np.meshgrid(np.arange(lo[0], hi[0]), np.arange(lo[1], hi[1]), indexing="ij"), axis=-1
+    ).astype(float)
+    x, y = cols[..., 0] + 1e-6, cols[..., 1] + 1e-9
+    layers = (np.arange(lo[2], hi[2]) > -4.5) & (np.arange(lo[2], hi[2]) < 3.5)
+    box_q = m.vertices * [10, 6, 4] + [0, 0, -0.5]  # x, y ∈ [-10, 10] × [-6, 6]
+    diamond = box_q.copy()  # the box turned by 45°: corners (±8, 0), (0, ±8)
+    diamond[:, 0], diamond[:, 1] = (
+        (m.vertices[:, 0] + m.vertices[:, 1]) * 4,
+        (m.vertices[:, 1] - m.vertices[:, 0]) * 4,
+    )
+    for verts, inside_xy in (
+        (box_q, (np.abs(x) < 10) & (np.abs(y) < 6)),
+        (diamond, np.abs(x) + np.abs(y) < 8),
+    ):
+        occ = _column_parity(_lattice_mesh(verts, faces, pitch), pitch, lo, hi)
+        np.testing.assert_array_equal(occ, inside_xy[..., None] & layers)
+
+
+def test_column_parity_equals_the_winding_number_on_a_noisy_mesh():
+    from scipy import ndimage
+
+    from physgen_ros.sdf import sdf_to_mesh_normalized
+
+    rng = np.random.default_rng(3)
+    u = np.linspace(-1, 1, 32)
+    z, y, x = np.meshgrid(u, u, u, indexing="ij")
+    noise = ndimage.gaussian_filter(rng.standard_normal((32, 32, 32)), 1.0)
+    sdf = np.sqrt(x**2 + y**2 + z**2) - 0.6 + 1.5 * noise
+    mesh = _prepare(*sdf_to_mesh_normalized(sdf.astype(np.float32)), "mesh")
+    assert mesh.closed and len(mesh.faces) > 5000
+    pitch = 1 / 24
+    lo, hi = _cell_range(mesh, pitch)
+    occ = _column_parity(mesh, pitch, lo, hi)
+    idx = np.argwhere(np.ones(hi - lo, bool))
+    winding = igl.fast_winding_number(mesh.vertices, mesh.faces, (idx + lo + 0.5) * pitch - 0.5)
+    assert 0.05 < occ.mean() < 0.95
+    np.testing.assert_array_equal(occ.ravel(), winding > 0.5)
 
 
 def test_normal_consistency_of_tilted_planes():
@@ -301,7 +359,8 @@ def test_interpenetration_volume_of_overlapping_boxes():
     assert interpenetration_volume_cm3(obj, hand, PLACEMENT) == pytest.approx(overlap_cm3)
     # Sub-voxel samples see the trilinear SDF, which rounds the box edges a little.
     assert interpenetration_volume_cm3(obj, hand, PLACEMENT, supersample=2) == pytest.approx(
-        overlap_cm3, rel=1e-3)
+        overlap_cm3, rel=1e-3
+    )
     # Off-lattice faces: supersampling with trilinear SDFs approaches the analytic volume.
     shift = np.array([0.0011, 0.0007, -0.0013])
     hand = box_sdf(lo_b + shift, hi_b + shift)
@@ -327,8 +386,9 @@ def test_contact_residual_against_a_plane():
     contacts = PLACEMENT.normalized_to_metric(rng.uniform(-0.9, 0.9, size=(20, 3)))
     expected = np.abs(contacts[:, 1] - (CENTER[1] + 0.2 * 0.08)) * 1000.0
     assert contact_residuals_mm(plane, contacts, PLACEMENT) == pytest.approx(expected, abs=1e-4)
-    assert mean_contact_residual_mm(plane, contacts, PLACEMENT) == pytest.approx(expected.mean(),
-                                                                                 abs=1e-4)
+    assert mean_contact_residual_mm(plane, contacts, PLACEMENT) == pytest.approx(
+        expected.mean(), abs=1e-4
+    )
     with pytest.raises(ValueError, match="outside"):
         contact_residuals_mm(plane, CENTER + [[0.0, 0.0, 0.2]], PLACEMENT)
     with pytest.raises(ValueError, match="at least 1"):

@@ -1,25 +1,42 @@
-"""The evaluation protocol end to end on a tiny grasp set, baseline only (no model)."""
+"""The evaluation protocol end to end on a tiny grasp set: the baseline alone, then with tiny
+untrained models as ours / ours_no_guidance / a variant, input noise, the qualitative grid."""
 
 import json
 import math
 
 import pytest
 import torch
+import yaml
+from PIL import Image
 
 from physgen_ros.data.generate import GenerateConfig, generate
 from physgen_ros.data.grasps import GraspConfig
 from physgen_ros.data.samples import SampleConfig
 from physgen_ros.data.storage import ShardedDataset
 from physgen_ros.eval.protocol import (
+    METHODS,
     TABLE_METRICS,
     EvalConfig,
     aggregate,
+    load_variants,
     occlusion_bin,
     run_eval,
 )
+from physgen_ros.eval.qualitative import CELL_PX, pick_spread
+from physgen_ros.hand import HandModel
+from physgen_ros.models.checkpoint import save_checkpoint
+from physgen_ros.models.flow import FlowTransformer, flow_tiny
+from physgen_ros.models.vae import StructureVAE, vae_tiny
+from physgen_ros.pipeline import Reconstructor, ReconstructorConfig
+from physgen_ros.resources import config_path
+from physgen_ros.sampler import GuidanceConfig, SamplerConfig
 
 GRASP = GenerateConfig(
-    kind="grasp", objects=1, views=2, grasps_per_object=1, seed=1,
+    kind="grasp",
+    objects=1,
+    views=2,
+    grasps_per_object=1,
+    seed=1,
     sample=SampleConfig(volume_resolution=48, image_width=160, image_height=120),
     grasp=GraspConfig(candidates=12, steps=120),
 )
@@ -35,7 +52,13 @@ def grasp_dir(tmp_path_factory):
 
 def test_occlusion_bins():
     assert [occlusion_bin(r) for r in (0.0, 0.19, 0.2, 0.5, 0.99, 1.0)] == [
-        "B1", "B1", "B2", "B3", "B5", "B5"]
+        "B1",
+        "B1",
+        "B2",
+        "B3",
+        "B5",
+        "B5",
+    ]
     with pytest.raises(ValueError):
         occlusion_bin(1.5)
     with pytest.raises(ValueError, match="unknown methods"):
@@ -44,8 +67,13 @@ def test_occlusion_bins():
 
 def test_invalid_records_are_excluded_from_means():
     recs = [
-        {"method": "baseline", "bin": "B1", "valid": True, "metrics": {"cd": 1.0},
-         "timings_ms": {"a_ms": 2.0}},
+        {
+            "method": "baseline",
+            "bin": "B1",
+            "valid": True,
+            "metrics": {"cd": 1.0},
+            "timings_ms": {"a_ms": 2.0},
+        },
         {"method": "baseline", "bin": "B1", "valid": False, "metrics": {}, "timings_ms": {}},
     ]
     res = aggregate(recs, ["baseline"], ["B1", "B2"])["baseline"]
@@ -73,10 +101,183 @@ def test_run_eval_baseline(grasp_dir, tmp_path):
     assert base["All"]["n_total"] == len(ds)
     assert base["All"]["timings_ms"]["baseline_ms"] > 0
     tables = (tmp_path / "tables.md").read_text()
-    for label in ("CD", "NC", "F@0.02", "Voxel-IoU", "EMD", "3D IoU", "ICP-Rot", "ADD-S@0.1",
-                  "Interpenetration", "Contact residual", "ours"):
+    for label in (
+        "CD",
+        "NC",
+        "F@0.02",
+        "Voxel-IoU",
+        "EMD",
+        "3D IoU",
+        "ICP-Rot",
+        "ADD-S@0.1",
+        "Interpenetration",
+        "Contact residual",
+        "ours",
+    ):
         assert label in tables
     for key, _, _ in TABLE_METRICS:
         assert (tmp_path / f"plot_{key}.png").stat().st_size > 0
     meta = json.loads((tmp_path / "meta.json").read_text())
     assert meta["skipped"] == out["skipped"] and meta["samples"] == len(ds)
+
+
+# ------------------------------------------------- variants, noise, qualitative, speed
+class _BlobVAE(StructureVAE):
+    """The tiny untrained VAE with its decoder output bent into a sphere (radius ½ of Ω) plus
+    a small model-dependent ripple: a closed mesh of a few thousand faces instead of the
+    ~10⁶-face noise of an untrained decoder, so the metrics stay quick."""
+
+    def decode(self, z: torch.Tensor) -> torch.Tensor:
+        sdf = super().decode(z)
+        u = torch.linspace(-1.0, 1.0, sdf.shape[-1], dtype=sdf.dtype)
+        zz, yy, xx = torch.meshgrid(u, u, u, indexing="ij")
+        return torch.sqrt(xx**2 + yy**2 + zz**2) - 0.5 + 0.02 * torch.tanh(sdf)
+
+
+def _blob_reconstructor(seed: int) -> Reconstructor:
+    torch.manual_seed(seed)
+    hand = HandModel.from_description()
+    sampler = SamplerConfig(steps=2, guidance=GuidanceConfig(start_step=1))
+    return Reconstructor(
+        _BlobVAE(vae_tiny()),
+        FlowTransformer(flow_tiny()),
+        hand,
+        None,
+        ReconstructorConfig(sampler=sampler),
+    )
+
+
+QUICK_METRICS = {"n_surface_points": 2000, "n_emd_points": 256, "n_icp_points": 500}
+NOISE = (
+    {"name": "tactile_3mm", "kind": "tactile", "magnitude": 0.003},
+    {"name": "hand_eye_5mm", "kind": "hand_eye", "magnitude": 0.005},
+    {"name": "mask_2px", "kind": "mask", "magnitude": 2},
+)
+
+
+def test_variants_are_loaded_from_their_folders_or_skipped(tmp_path):
+    folder = tmp_path / "stage_a_vision_only"
+    save_checkpoint(folder / "vae", StructureVAE(vae_tiny()))
+    save_checkpoint(folder / "flow", FlowTransformer(flow_tiny()))
+    (folder / "stage_a.json").write_text(
+        json.dumps({"hand": "icub_left_hand_mk3", "sampler": {"steps": 2}})
+    )
+    (tmp_path / "not_stage_a").mkdir()
+    cfg = EvalConfig(
+        test="x",
+        variants={
+            "vision_only": str(folder),
+            "no_touch": str(tmp_path / "missing"),
+            "broken": str(tmp_path / "not_stage_a"),
+        },
+    )
+    loaded, skipped = load_variants(cfg)
+    assert set(loaded) == {"vision_only"} and loaded["vision_only"].cfg.sampler.steps == 2
+    assert "does not exist" in skipped["no_touch"] and "stage_a.json" in skipped["broken"]
+    with pytest.raises(ValueError, match="new method names"):
+        EvalConfig(test="x", variants={"ours": str(folder)})
+    with pytest.raises(ValueError, match="repeated"):
+        EvalConfig(test="x", noise=(NOISE[0], NOISE[0]))
+
+
+def test_pick_spread_covers_the_bins():
+    ratios = [(0, 0.05), (1, 0.1), (2, 0.15), (3, 0.5), (4, 0.55), (5, 0.95)]
+    assert pick_spread(ratios, 5, 3) == [0, 3, 5]
+    assert pick_spread(ratios, 5, 4) == [0, 1, 3, 5]
+    assert pick_spread(ratios, 5, 10) == [0, 1, 2, 3, 4, 5]
+    assert pick_spread(ratios, 5, 0) == []
+
+
+def test_run_eval_variants_noise_qualitative_and_speed(grasp_dir, tmp_path):
+    torch.set_num_threads(1)
+    cfg = EvalConfig(
+        test=str(grasp_dir),
+        max_samples=1,
+        seeds=(0,),
+        methods=METHODS,
+        variants={"vision_only": "given in the call", "no_touch": str(tmp_path / "missing")},
+        noise=NOISE,
+        qualitative=2,
+        metric_kwargs=QUICK_METRICS,
+    )
+    out = run_eval(
+        cfg,
+        tmp_path,
+        reconstructor=_blob_reconstructor(0),
+        variants={"vision_only": _blob_reconstructor(1)},
+    )
+    methods = ["ours", "ours_no_guidance", "vision_only", "baseline"]
+    assert list(out["results"]) == methods
+    assert "does not exist" in out["skipped"]["no_touch"]
+    meta = json.loads((tmp_path / "meta.json").read_text())
+    assert meta["skipped"]["no_touch"] == out["skipped"]["no_touch"]
+    assert meta["noise"] == [n["name"] for n in NOISE] and meta["qualitative_samples"] == [0]
+    # one row per noise setting (and clean) × method × seed, tagged with the setting
+    recs = out["records"]
+    assert len(recs) == 4 * len(methods)
+    assert {r["noise"] for r in recs} == {None, "tactile_3mm", "hand_eye_5mm", "mask_2px"}
+    for r in recs:
+        assert r["valid"], r
+    results = json.loads((tmp_path / "results.json").read_text())
+    robustness = json.loads((tmp_path / "robustness.json").read_text())
+    assert set(robustness) == {"tactile_3mm", "hand_eye_5mm", "mask_2px"}
+    for setting in robustness.values():
+        assert list(setting) == methods and setting["ours"]["All"]["n"] == 1
+    # the noise changed what every method saw; the clean rows are the ones in results.json
+    for m in methods:
+        clean = results[m]["All"]
+        assert clean["voxel_iou"] is not None
+        assert any(
+            robustness[s][m]["All"]["voxel_iou"] != clean["voxel_iou"] for s in robustness
+        ), m
+    # speed: median per stage, the model stages and the baseline's, plus the totals
+    speed = results["ours"]["All"]["timings_median_ms"]
+    assert {
+        "hand_ms",
+        "inputs_ms",
+        "encode_ms",
+        "sample_ms",
+        "mesh_ms",
+        "total_ms",
+        "metrics_ms",
+    } <= set(speed)
+    assert speed["total_ms"] >= speed["sample_ms"] > 0
+    assert results["baseline"]["All"]["timings_median_ms"]["baseline_ms"] > 0
+    tables = (tmp_path / "tables.md").read_text()
+    for heading in (
+        "## Ablations (Table 4 analogue)",
+        "## Robustness to input noise",
+        "## Speed (median ms per stage",
+        "## Skipped methods",
+    ):
+        assert heading in tables
+    ablation = tables.split("## Ablations")[1].split("\n## ")[0]
+    assert all(f"| {m} |" in ablation for m in ("ours", "ours_no_guidance", "vision_only"))
+    assert "| baseline |" not in ablation
+    robust = tables.split("## Robustness")[1].split("\n## ")[0]
+    assert "| method | clean | tactile_3mm | hand_eye_5mm | mask_2px |" in robust
+    assert "`no_touch`" in tables.split("## Skipped methods")[1]
+    # the qualitative grid: 1 row (one sample) × (input, 4 methods, ground truth)
+    with Image.open(tmp_path / "qualitative.png") as img:
+        assert img.size == (6 * CELL_PX, 1 * CELL_PX)
+
+
+def test_the_eval_presets_load():
+    full = EvalConfig.from_dict(yaml.safe_load(config_path("eval_full.yaml").read_text()))
+    assert {n.name for n in full.noise} == {
+        "tactile_3mm",
+        "tactile_5mm",
+        "hand_eye_5mm",
+        "hand_eye_1cm",
+        "mask_2px",
+        "mask_5px",
+    }
+    assert [n.magnitude for n in full.noise if n.kind == "hand_eye"] == [0.005, 0.01]
+    assert "vision_only" in full.variants and full.qualitative > 0
+    assert full.to_dict()["noise"][0] == {
+        "name": "tactile_3mm",
+        "kind": "tactile",
+        "magnitude": 0.003,
+    }
+    quick = EvalConfig.from_dict(yaml.safe_load(config_path("eval_quick.yaml").read_text()))
+    assert quick.variants == {} and len(quick.noise) == 3
