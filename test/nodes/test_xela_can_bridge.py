@@ -39,8 +39,7 @@ class Ros:
         self.probe = rclpy.create_node("probe", context=self.context)
         self.tactile, self.diagnostics = [], []
         self.probe.create_subscription(PointCloud2, "tactile", self.tactile.append, 100)
-        self.probe.create_subscription(DiagnosticArray, "/diagnostics",
-                                       self.diagnostics.append, 10)
+        self.probe.create_subscription(DiagnosticArray, "/diagnostics", self.diagnostics.append, 10)
         self.rezero = self.probe.create_client(Trigger, "/xela_can_bridge/rezero")
         self.executor.add_node(self.probe)
         self.bridge = None
@@ -56,12 +55,16 @@ class Ros:
 
     def latest(self, predicate=lambda r: True):
         """Wait for a tactile message whose readings satisfy ``predicate``."""
+
         def found():
             return any(predicate(pointcloud2_to_readings(m)[0]) for m in list(self.tactile))
 
         assert wait_for(found, TIMEOUT), f"{len(self.tactile)} tactile messages, none matched"
-        return next(pointcloud2_to_readings(m)[0] for m in reversed(list(self.tactile))
-                    if predicate(pointcloud2_to_readings(m)[0]))
+        return next(
+            pointcloud2_to_readings(m)[0]
+            for m in reversed(list(self.tactile))
+            if predicate(pointcloud2_to_readings(m)[0])
+        )
 
     def close(self):
         self.executor.shutdown(timeout_sec=2.0)
@@ -80,8 +83,15 @@ def ros():
 
 
 def _live(channel):
-    return {"interface": "virtual", "channel": channel, "baseline_samples": 2,
-            "drift_alpha": 0.0, "publish_rate": 50.0, "z_on": 60.0, "z_off": 40.0}
+    return {
+        "interface": "virtual",
+        "channel": channel,
+        "baseline_samples": 2,
+        "drift_alpha": 0.0,
+        "publish_rate": 50.0,
+        "z_on": 60.0,
+        "z_off": 40.0,
+    }
 
 
 def _scan(hand, z_extra=0, pressed=()):
@@ -169,8 +179,13 @@ def test_rezero_service(ros, hand):
 
 
 def test_replays_a_candump_log(ros, hand):
-    ros.start_bridge(log_file=str(FIXTURE), replay_realtime=False, baseline_samples=10,
-                     drift_alpha=0.0, replay_start_delay=0.5)
+    ros.start_bridge(
+        log_file=str(FIXTURE),
+        replay_realtime=False,
+        baseline_samples=10,
+        drift_alpha=0.0,
+        replay_start_delay=0.5,
+    )
     # the fixture ends with two taxels of sensor 2 pressed by 300 counts (see test_xela.py)
     r = ros.latest(lambda r: r.calibrated.all() and r.contact.any())
     assert np.flatnonzero(r.contact).tolist() == [21, 22]
@@ -188,10 +203,13 @@ def test_a_bus_that_fails_to_open_is_retried_and_reported(ros, hand):
         return can.Bus(interface="virtual", channel=config.channel)
 
     with can.Bus(interface="virtual", channel="bridge_retry") as bus:
-        overrides = [Parameter(k, value=v) for k, v in
-                     {**_live("bridge_retry"), "backoff_initial": 0.05}.items()]
-        ros.bridge = XelaCanBridge(context=ros.context, parameter_overrides=overrides,
-                                   bus_factory=factory)
+        overrides = [
+            Parameter(k, value=v)
+            for k, v in {**_live("bridge_retry"), "backoff_initial": 0.05}.items()
+        ]
+        ros.bridge = XelaCanBridge(
+            context=ros.context, parameter_overrides=overrides, bus_factory=factory
+        )
         ros.executor.add_node(ros.bridge)
         ros.thread.start()
         assert wait_for(lambda: ros.bridge.source.state == "connected", TIMEOUT)
