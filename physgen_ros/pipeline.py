@@ -150,7 +150,11 @@ def principal_pose(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray,
     centroid = mesh.center_mass if mesh.is_volume else vertices.mean(axis=0)
     pts = vertices - centroid
     _, vecs = np.linalg.eigh(np.cov(pts.T))
-    axes = vecs[:, ::-1].copy()  # decreasing variance
+    # principal directions; ordered by their extent (max − min along the axis), which need not
+    # follow the variance order (a handle adds extent but little variance)
+    local = pts @ vecs
+    order = np.argsort(-(local.max(axis=0) - local.min(axis=0)), kind="stable")
+    axes = vecs[:, order].copy()
     for i in (0, 1):
         if axes[i, i] < 0:
             axes[:, i] *= -1
