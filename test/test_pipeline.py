@@ -202,3 +202,19 @@ def test_replay_of_a_sample_bag_matches_the_direct_reconstruction(setup, tmp_pat
     pose = json.loads((tmp_path / "a" / "frame_0000" / "pose.json").read_text())
     np.testing.assert_allclose(pose["position_m"], direct.position, atol=1e-6)
     assert (tmp_path / "a" / "frame_0000" / "metrics.json").is_file()
+
+
+def test_principal_pose_of_a_rotated_box_is_its_axes():
+    import trimesh
+
+    from physgen_ros.pipeline import principal_pose
+
+    rot = trimesh.transformations.rotation_matrix(0.4, [0.3, -0.5, 0.8])
+    box = trimesh.creation.box(extents=(0.12, 0.05, 0.02), transform=rot)
+    box.apply_translation([0.01, -0.02, 0.4])
+    c, axes, ext = principal_pose(box.vertices, box.faces)
+    np.testing.assert_allclose(c, [0.01, -0.02, 0.4], atol=1e-9)
+    np.testing.assert_allclose(ext, [0.12, 0.05, 0.02], atol=1e-9)
+    # each column is ± the box's own axis, in a right-handed frame
+    np.testing.assert_allclose(np.abs(axes.T @ rot[:3, :3]), np.eye(3), atol=1e-9)
+    assert np.linalg.det(axes) == pytest.approx(1.0)
