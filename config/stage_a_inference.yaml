@@ -14,8 +14,8 @@ sampler:
     lambda_ni: 1.0
     lambda_c: 1.0
     beta: 0.5
-    eta: 0.01
-    rho: 0.1
+    eta: 0.1             # tuned on 5 held-out grasps (runs/guidance_study2.json, docs/training.md):
+    rho: 0.5             # eta 0.01 / rho 0.1 barely moved the energy (0.196 → 0.148)
     start_step: 10       # early estimates are too noisy to steer (supplementary)
     interval: 3          # a fresh gradient every 3rd guided step (see sampler.py)
     normalize: true

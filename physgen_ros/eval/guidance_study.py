@@ -63,7 +63,11 @@ def _rows(
     for arrays, meta in samples:
         obs = sample_observation(arrays, meta)
         t0 = time.perf_counter()
-        r = rec.reconstruct(obs, seed=seed, sampler=cfg)
+        try:
+            r = rec.reconstruct(obs, seed=seed, sampler=cfg)
+        except ValueError as exc:  # e.g. no surface: an invalid prediction, kept as such
+            rows.append({"object": str(meta["object"]), "error": str(exc)})
+            continue
         seconds = time.perf_counter() - t0
         row: dict[str, Any] = {
             "object": meta["object"]["instance_id"]
@@ -105,6 +109,7 @@ def run_study(
         out[name] = {
             "sampler": cfg.to_dict(),
             "rows": rows,
+            "valid": sum("error" not in r for r in rows),
             "mean": {k: _mean(rows, k) for k in keys},
         }
     return out
