@@ -315,22 +315,14 @@ def bench_node(
             idle_cpu = 100.0 * (cpu1 - cpu0) / (t1 - t0)
             rates = probe.node_rates()
 
-            # Step 5: trigger → Marker received. A refusal for stale inputs (the node's input
-            # threads lag under load: docs/STATUS.md) is retried and counted, not timed.
+            # Step 5: trigger → Marker received
             latencies, service_ms = [], []
-            stale_refusals = 0
             for i in range(repeats):
                 if i:
                     time.sleep(REQUEST_GAP_S)
                 n_before = len(probe.markers)
                 start = time.perf_counter()
                 answer = probe.trigger(REQUEST_TIMEOUT_S)
-                while not answer.success and "stale" in answer.message and stale_refusals < 20:
-                    stale_refusals += 1
-                    time.sleep(0.5)
-                    n_before = len(probe.markers)
-                    start = time.perf_counter()
-                    answer = probe.trigger(REQUEST_TIMEOUT_S)
                 service_ms.append((time.perf_counter() - start) * 1e3)
                 if not answer.success:
                     raise RuntimeError(
@@ -353,7 +345,6 @@ def bench_node(
         "bench": "node",
         "model": model,
         "steps": steps,
-        "stale_refusals_retried": stale_refusals,
         "repeats": repeats,
         "trigger_to_marker_ms_median": round(float(np.median(latencies)), 1),
         "trigger_to_marker_ms_min": round(float(np.min(latencies)), 1),
