@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import time
+from dataclasses import replace
 from pathlib import Path
 
 from physgen_ros.pipeline import Reconstructor
@@ -43,8 +44,6 @@ def run_demo(
     ckpt = Path(checkpoint) if checkpoint is not None else default_checkpoint()
     rec = Reconstructor.from_checkpoint(ckpt)
     if steps is not None:
-        from dataclasses import replace
-
         rec.cfg = replace(rec.cfg, sampler=replace(rec.cfg.sampler, steps=int(steps)))
     runs = []
     for bag in bags or bundled_bags():

@@ -129,6 +129,7 @@ class HandPoseRefiner:
         self.energy_start: float | None = None
         self.energy_last: float | None = None
         self.updates = self.rejected = 0
+        self._centres: torch.Tensor | None = None
 
     # ------------------------------------------------------------------ energy
     def _moved(self, points: torch.Tensor, xi: torch.Tensor) -> torch.Tensor:
@@ -188,11 +189,12 @@ class HandPoseRefiner:
         if not torch.any(self.xi != 0):
             return self.hand_sdf
         r = self.placement.resolution
-        c = (torch.arange(r, dtype=torch.float64) + 0.5) * (2.0 / r) - 1.0
-        z, y, x = torch.meshgrid(c, c, c, indexing="ij")
-        pts = torch.stack([x, y, z], -1).reshape(-1, 3)
+        if self._centres is None:  # voxel centres (x, y, z), once per refiner
+            c = (torch.arange(r, dtype=torch.float64) + 0.5) * (2.0 / r) - 1.0
+            z, y, x = torch.meshgrid(c, c, c, indexing="ij")
+            self._centres = torch.stack([x, y, z], -1).reshape(-1, 3)
         rot = _rotation(self.xi[3:])
-        src = (pts - self.xi[:3]) @ rot  # R⁻¹(y − t), row vectors
+        src = (self._centres - self.xi[:3]) @ rot  # R⁻¹(y − t), row vectors
         return sample_grid(self.hand_sdf, src.float()).reshape(1, 1, r, r, r)
 
     def contact_grid(self, like: torch.Tensor) -> torch.Tensor:

@@ -16,23 +16,15 @@ weights sha256 in its experiment record).
 
 from __future__ import annotations
 
-import hashlib
 import json
 import shutil
 from pathlib import Path
 from typing import Any
 
 from physgen_ros.models.checkpoint import load_checkpoint
+from physgen_ros.train.latents import vae_fingerprint
 
 STAGE_A_FILE = "stage_a.json"
-
-
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with path.open("rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 def _run_summary(model_dir: Path) -> dict[str, Any]:
@@ -66,12 +58,12 @@ def assemble_stage_a(
     flow, _ = load_checkpoint(flow_dir, expected_kind="flow_transformer")
     if flow.cfg.latent_resolution != vae.cfg.resolution // 4:
         raise ValueError(f"{flow_dir} does not fit {vae_dir} (latent resolutions)")
-    vae_sha = _sha256(vae_dir / "model.safetensors")
+    vae_sha = vae_fingerprint(vae_dir)["sha256"]  # recorded by save_checkpoint
     exp_path = flow_dir.parent / "experiment.json"
     if exp_path.is_file():
         trained_on = json.loads(exp_path.read_text()).get("vae")
         if trained_on is not None:
-            trained_sha = _sha256(Path(trained_on) / "model.safetensors")
+            trained_sha = vae_fingerprint(trained_on)["sha256"]
             if trained_sha != vae_sha:
                 raise ValueError(
                     f"{flow_dir} was trained on the latents of {trained_on}, whose weights "
