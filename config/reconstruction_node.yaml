@@ -29,3 +29,4 @@
     guidance: true              # physics guidance during sampling
     continuous: false           # reconstruct continuously ...
     max_rate: 0.5               # [Hz] ... at most this often
+    input_poll_rate: 50.0       # [Hz] inputs are taken in batches this often (one executor wake)

@@ -209,7 +209,7 @@ def _bench_registry() -> dict[str, Callable[[argparse.Namespace], dict]]:
 def _bench_node(args: argparse.Namespace) -> dict:
     from physgen_ros.eval.bench_node import bench_node
 
-    return bench_node(args.checkpoint, repeats=args.repeats, steps=args.steps)
+    return bench_node(args.checkpoint, repeats=args.repeats, steps=args.steps, idle_s=args.idle_s)
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
@@ -347,6 +347,9 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--repeats", type=int, default=5, help="timed repetitions")
     bench.add_argument("--checkpoint", default=None, help="stage-a, node: Stage A folder")
     bench.add_argument("--steps", type=int, default=None, help="node: sampler steps")
+    bench.add_argument(
+        "--idle-s", type=float, default=5.0, help="node: idle window for idle_cpu_percent [s]"
+    )
     bench.set_defaults(func=_cmd_bench)
     return parser
 

@@ -5,7 +5,8 @@ Image, masks and camera_info are grouped by approximate time; joint_states and t
 latest at or before the image stamp within their max age (``sync``). ``observation()`` builds
 the newest complete observation and raises ``ValueError`` (``StaleInput`` for missing or old
 inputs) naming what is wrong; malformed messages are converted when used, so one bad message
-fails one request and not the stream.
+fails one request and not the stream. Every input may come as
+``msg_adapters.deferred.Deferred`` (serialised, decoded only when used: the live node).
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from msg_adapters.camera_info import camera_info_to_intrinsics
-from msg_adapters.factory import stamp_ns
+from msg_adapters.deferred import message_stamp_ns, resolve
 from msg_adapters.image import image_to_mask, image_to_rgb
 from msg_adapters.joint_state import joint_state_to_positions
 from msg_adapters.tactile import pointcloud2_to_readings
@@ -60,17 +61,31 @@ class ObservationBuilder:
     # --------------------------------------------------------------- inputs
     def add_image(self, key: str, msg: Any) -> bool:
         """Buffer image / camera_info / mask ``msg``; True when it completes a group."""
-        return self.sync.add(key, stamp_ns(msg.header), msg) is not None
+        return self.sync.add(key, message_stamp_ns(msg), msg) is not None
 
     def add_joint_state(self, msg: Any) -> None:
-        """Buffer a joint_states message (raises ValueError when it is malformed)."""
-        self.joints.add(stamp_ns(msg.header), joint_state_to_positions(msg))
+        """Buffer a joint_states message; it is converted (and refused if malformed) when used."""
+        self.joints.add(message_stamp_ns(msg), msg)
 
     def add_tactile(self, msg: Any) -> None:
-        """Buffer a tactile message (raises ValueError when it is malformed)."""
-        self.tactile.add(stamp_ns(msg.header), pointcloud2_to_readings(msg)[0])
+        """Buffer a tactile message; it is converted (and refused if malformed) when used."""
+        self.tactile.add(message_stamp_ns(msg), msg)
 
     # ---------------------------------------------------------- observation
+    def _joints(self, t: int) -> dict[str, float]:
+        msg = resolve(self.joints.get(t)[1])
+        try:
+            return joint_state_to_positions(msg)
+        except ValueError as exc:
+            raise ValueError(f"joint_states: {exc}") from exc
+
+    def _tactile(self, t: int) -> Any:
+        msg = resolve(self.tactile.get(t)[1])
+        try:
+            return pointcloud2_to_readings(msg)[0]
+        except ValueError as exc:
+            raise ValueError(f"tactile: {exc}") from exc
+
     def _camera_T_root(self, positions: dict[str, float]) -> np.ndarray:
         if isinstance(self.mount, np.ndarray):
             return self.mount
@@ -91,17 +106,18 @@ class ObservationBuilder:
                 )
             )
         t, group = latest
+        group = {k: resolve(m) for k, m in group.items()}
         image = group["image"]
         rgb = image_to_rgb(image)
         intr = camera_info_to_intrinsics(group["camera_info"])
         obj = image_to_mask(group["object_mask"])
         hand_mask = image_to_mask(group["hand_mask"]) if "hand_mask" in group else None
-        _, positions = self.joints.get(t)
+        positions = self._joints(t)
         missing = [n for n in self.hand.joint_names if n not in positions]
         if missing:
             raise ValueError(f"joint_states lacks the hand's joints {missing}")
         q = {n: positions[n] for n in self.hand.joint_names}
-        tactile = self.tactile.get(t)[1] if self.cfg.use_tactile else None
+        tactile = self._tactile(t) if self.cfg.use_tactile else None
         return Observation(
             rgb=rgb,
             object_mask=obj,

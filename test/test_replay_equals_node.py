@@ -18,7 +18,7 @@ import pytest
 import rclpy
 import trimesh
 from geometry_msgs.msg import PoseStamped
-from rclpy.executors import MultiThreadedExecutor
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from scipy.spatial.transform import Rotation
 from shape_msgs.msg import Mesh
@@ -118,7 +118,7 @@ class NodeUnderReplay:
             self.probe.create_subscription(PoseStamped, NS + "object_pose", self.pose.append, 5),
         ]
         self.client = self.probe.create_client(Trigger, NS + "reconstruct")
-        self.executor = MultiThreadedExecutor(num_threads=4, context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self.executor.add_node(self.probe)
         self.node.trigger_configure()

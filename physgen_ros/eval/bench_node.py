@@ -41,10 +41,7 @@ CAMERA_FRAME = "camera_color_optical_frame"
 START_TIMEOUT_S = 120.0  # node start: imports, checkpoint, hand model
 REQUEST_TIMEOUT_S = 600.0
 SETTLE_S = 2.0  # streaming before the idle window: the node's first callbacks import and warm up
-# Between requests, as a robot asks. A request the moment a long reconstruction ends can find
-# joint_states stale: the reconstruction starves the node's executor of the GIL, which then
-# takes one message per input per pass, so the newest image and joint_states it has seen can
-# be further apart than joint_max_age until it catches up (well under a second).
+# Between requests, as a robot asks.
 REQUEST_GAP_S = 1.0
 
 
@@ -194,12 +191,16 @@ class _Probe:
         msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
         self.pubs[key].publish(msg)
 
-    def trigger(self, timeout: float) -> Any:
+    def trigger(self, timeout: float, alive: Any = lambda: True) -> Any:
+        """Call ``~/reconstruct``; raise if it does not answer in ``timeout`` or ``alive()``
+        turns false (the node process died)."""
         future = self.client.call_async(self.trigger_type.Request())
         deadline = time.monotonic() + timeout
         while not future.done():
             if time.monotonic() > deadline:
                 raise TimeoutError(f"~/reconstruct did not answer within {timeout:.0f} s")
+            if not alive():
+                raise RuntimeError("the node process died during the request")
             time.sleep(0.002)
         return future.result()
 
@@ -237,9 +238,10 @@ def bench_node(
 
     Keys: ``trigger_to_marker_ms_median``/``_min``/``_max``, ``service_ms_median`` (until the
     service answered), ``idle_cpu_percent`` (of one core, over ``idle_s`` of streaming inputs),
-    ``peak_rss_mb``, ``faces`` (of the last mesh), ``model`` (which checkpoint, or the tiny
-    untrained fallback), ``steps`` (None: the node's default), ``node_input_rates_hz`` (as
-    the node counted them while idle), plus machine facts.
+    ``peak_rss_mb``, ``faces`` (of the last mesh), ``node_exit_code`` (after SIGINT),
+    ``model`` (which checkpoint, or the tiny untrained fallback), ``steps`` (None: the
+    node's default), ``node_input_rates_hz`` (as the node counted them while idle), plus
+    machine facts.
     """
     from scipy.spatial.transform import Rotation
 
@@ -301,10 +303,13 @@ def bench_node(
         with log_path.open("w") as log:
             proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT)
         probe = None
+        t_start = time.monotonic()
+        _log(t_start, f"node started (pid {proc.pid}), model: {model}")
         try:
             probe = _Probe(namespace, msgs)
             if not probe.client.wait_for_service(timeout_sec=START_TIMEOUT_S):
                 raise RuntimeError(f"the node did not start; its log:\n{_tail(log_path)}")
+            _log(t_start, "service up; streaming the inputs")
             probe.start_streaming()
 
             # Step 4: idle CPU with the inputs streaming
@@ -314,6 +319,7 @@ def bench_node(
             cpu1, t1 = _cpu_seconds(proc.pid), time.monotonic()
             idle_cpu = 100.0 * (cpu1 - cpu0) / (t1 - t0)
             rates = probe.node_rates()
+            _log(t_start, f"idle CPU {idle_cpu:.1f} % of a core; node input rates {rates}")
 
             # Step 5: trigger → Marker received
             latencies, service_ms = [], []
@@ -322,8 +328,12 @@ def bench_node(
                     time.sleep(REQUEST_GAP_S)
                 n_before = len(probe.markers)
                 start = time.perf_counter()
-                answer = probe.trigger(REQUEST_TIMEOUT_S)
+                try:
+                    answer = probe.trigger(REQUEST_TIMEOUT_S, lambda: proc.poll() is None)
+                except RuntimeError as exc:
+                    raise RuntimeError(f"{exc}; its log:\n{_tail(log_path)}") from exc
                 service_ms.append((time.perf_counter() - start) * 1e3)
+                _log(t_start, f"request {i + 1}: {service_ms[-1]:.0f} ms: {answer.message}")
                 if not answer.success:
                     raise RuntimeError(
                         f"the node refused the request: {answer.message}\n{_tail(log_path)}"
@@ -339,7 +349,7 @@ def bench_node(
         finally:
             if probe is not None:
                 probe.close()
-            _stop(proc)
+            exit_code = _stop(proc)
 
     return {
         "bench": "node",
@@ -358,8 +368,14 @@ def bench_node(
         "faces": faces,
         "image": f"{arrays['rgb'].shape[1]}x{arrays['rgb'].shape[0]}",
         "node_process": "subprocess (reconstruction_node console script)",
+        "node_exit_code": exit_code,  # after SIGINT: 0 is a clean shutdown
         **machine_info(),
     }
+
+
+def _log(t0: float, message: str) -> None:
+    """Progress on stderr (stdout carries the one JSON line)."""
+    print(f"[bench node {time.monotonic() - t0:7.1f} s] {message}", file=sys.stderr, flush=True)
 
 
 def _marker_faces(raw: bytes) -> int:
@@ -373,8 +389,8 @@ def _tail(log_path: Path, n: int = 2000) -> str:
     return log_path.read_text(errors="replace")[-n:]
 
 
-def _stop(proc: subprocess.Popen) -> None:
-    """SIGINT (the node's clean shutdown), then SIGKILL if it lingers."""
+def _stop(proc: subprocess.Popen) -> int:
+    """SIGINT (the node's clean shutdown), then SIGKILL if it lingers; the exit code."""
     if proc.poll() is None:
         proc.send_signal(signal.SIGINT)
         try:
@@ -382,3 +398,4 @@ def _stop(proc: subprocess.Popen) -> None:
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.wait()
+    return proc.returncode

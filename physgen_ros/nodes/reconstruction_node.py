@@ -26,8 +26,12 @@ A thin shell over :class:`physgen_ros.pipeline.Reconstructor`:
   (visualization_msgs/Marker TRIANGLE_LIST), ``~/object_mesh`` (shape_msgs/Mesh),
   ``~/object_pose`` (geometry_msgs/PoseStamped); ``/diagnostics`` at 1 Hz.
 
-Callbacks only convert and buffer; reconstruction runs on the worker (ReentrantCallbackGroup +
-MultiThreadedExecutor keep messages flowing during a long service call).
+Callbacks only buffer; reconstruction runs on a worker thread, and the service callback is a
+coroutine that awaits it, so one SingleThreadedExecutor keeps every input flowing during a
+long request. Not rclpy's MultiThreadedExecutor: in Jazzy it re-submits every handler that
+sits in its thread pool's queue each time the wait set wakes, so at 100 Hz inputs the queue and
+its bookkeeping grow until the node spends a whole core to take under one message per second
+per input (measured: 101 % CPU, 0.7 Hz, joint_states 0.8 s stale; see docs/STATUS.md).
 """
 
 from __future__ import annotations
@@ -42,8 +46,10 @@ from typing import Any
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
-from rclpy.callback_groups import ReentrantCallbackGroup
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.callback_groups import CallbackGroup, ReentrantCallbackGroup
+from rclpy.exceptions import InvalidHandle
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.guard_condition import GuardCondition
 from rclpy.lifecycle import Node as LifecycleNode
 from rclpy.lifecycle import State, TransitionCallbackReturn
 from rclpy.qos import (
@@ -55,13 +61,16 @@ from rclpy.qos import (
 from rclpy.qos_overriding_options import InvalidQosOverridesError, QoSOverridingOptions
 from rclpy.service import Service
 from rclpy.subscription import Subscription
+from rclpy.task import Future
 from sensor_msgs.msg import CameraInfo, Image, JointState, PointCloud2
 from shape_msgs.msg import Mesh
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import Marker
 
+from msg_adapters.deferred import Deferred
 from msg_adapters.reconstruction import mesh_to_marker_cdr, mesh_to_shape_msg_cdr, pose_to_msg
 from physgen_ros.hand_mount import pose_matrix
+from physgen_ros.nodes.main_thread_jobs import MainThreadJobs
 from physgen_ros.observation_builder import IMAGE_KEYS, BuilderConfig, ObservationBuilder
 from physgen_ros.pipeline import Reconstruction, Reconstructor
 from physgen_ros.sync import StaleInput
@@ -83,10 +92,38 @@ PARAMETERS: dict[str, Any] = {
     "guidance": True,
     "continuous": False,
     "max_rate": 0.5,  # [Hz] continuous mode
+    "input_poll_rate": 50.0,  # [Hz] inputs are taken in batches this often (see _PolledInputs)
 }
 
 
 INPUT_DEPTH = 5
+MAX_TAKES_PER_POLL = 4 * INPUT_DEPTH  # per input and poll: a flood cannot hold the timer
+
+
+class _PolledInputs(CallbackGroup):
+    """The group of the input subscriptions: the executor never waits on them.
+
+    rclpy's executor rebuilds its wait set in Python on every wake, ~0.5 ms each; woken by
+    every message (camera group at 15 Hz, joint_states and tactile at 100 Hz) the node spent
+    13 % of a core idle and stole the GIL from the reconstruction. A timer takes every queued
+    message at ``input_poll_rate`` instead (``_poll``): one wake per period, whatever the input
+    rates. The price is up to one period of extra age, far below ``joint_max_age``; the depth-5
+    queues hold 100 ms of a 50 Hz poll at 100 Hz.
+
+    The subscriptions' QoS event handlers (incompatible QoS or type warnings) belong to the
+    group too and are never waited on: their status condition stays triggered while data
+    waits in the reader, so the executor woke without end between polls (68 % of a core
+    measured). An input that hears nothing shows as ``rate_<input>_hz: 0.0`` in diagnostics.
+    """
+
+    def can_execute(self, entity: Any) -> bool:
+        return False
+
+    def beginning_execution(self, entity: Any) -> bool:
+        return self.can_execute(entity)
+
+    def ending_execution(self, entity: Any) -> None:
+        pass
 
 
 def input_qos() -> QoSProfile:
@@ -100,13 +137,19 @@ def input_qos() -> QoSProfile:
 
 
 class ReconstructionNode(LifecycleNode):
-    """The lifecycle node; ``reconstructor`` lets tests inject small models (not rclpy)."""
+    """The lifecycle node; ``reconstructor`` lets tests inject small models (not rclpy).
+
+    ``jobs``: where reconstructions run — a worker thread by default, or a
+    :class:`MainThreadJobs` that the owner serves on the main thread (the console script
+    does; torch is 1.6× faster there, see ``main_thread_jobs``).
+    """
 
     def __init__(
         self,
         node_name: str = "reconstruction_node",
         *,
         reconstructor: Reconstructor | None = None,
+        jobs: MainThreadJobs | None = None,
         **kwargs: Any,
     ) -> None:
         super().__init__(node_name, **kwargs)
@@ -116,7 +159,9 @@ class ReconstructionNode(LifecycleNode):
         self.rec: Reconstructor | None = None
         self._handles: list[Any] = []
         self._group = ReentrantCallbackGroup()
-        self._worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="reconstruct")
+        self._polled = _PolledInputs()
+        self._inputs: list[tuple[Subscription, Any]] = []
+        self._worker = jobs or ThreadPoolExecutor(max_workers=1, thread_name_prefix="reconstruct")
         self._busy = threading.Lock()
         self._stats_lock = threading.Lock()
         self._counts = dict.fromkeys((*IMAGE_KEYS, "joint_states", "tactile"), 0)
@@ -178,36 +223,54 @@ class ReconstructionNode(LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     def on_activate(self, state: State) -> TransitionCallbackReturn:
+        # every input is taken serialised and decoded only when a request uses it (Deferred)
+        def deferred(on: Any, msg_type: Any) -> Any:
+            return lambda raw: on(Deferred(raw, msg_type))
+
+        def image(key: str) -> Any:
+            return lambda msg: self._on_image(key, msg)
+
         inputs = [
-            (Image, "camera/image", lambda m: self._on_image("image", m)),
-            (CameraInfo, "camera/camera_info", lambda m: self._on_image("camera_info", m)),
-            (Image, "masks/object", lambda m: self._on_image("object_mask", m)),
+            (Image, "camera/image", image("image")),
+            (CameraInfo, "camera/camera_info", image("camera_info")),
+            (Image, "masks/object", image("object_mask")),
             (JointState, "joint_states", self._on_joints),
         ]
         if self.p["use_hand_mask"]:
-            inputs.append((Image, "masks/hand", lambda m: self._on_image("hand_mask", m)))
+            inputs.append((Image, "masks/hand", image("hand_mask")))
         if self.p["use_tactile"]:
             inputs.append((PointCloud2, "tactile", self._on_tactile))
         g = self._group
+        poll_rate = float(self.p["input_poll_rate"])
+        if not poll_rate > 0:
+            self.get_logger().error(
+                f"activate failed: input_poll_rate must be > 0, got {poll_rate}"
+            )
+            return TransitionCallbackReturn.FAILURE
         try:
-            for msg_type, topic, callback in inputs:
-                self._handles.append(
-                    self.create_subscription(
-                        msg_type,
-                        topic,
-                        callback,
-                        input_qos(),  # a fresh profile: the overrides modify it in place
-                        callback_group=g,
-                        qos_overriding_options=QoSOverridingOptions.with_default_policies(),
-                    )
+            for msg_type, topic, on_message in inputs:
+                callback = deferred(on_message, msg_type)
+                sub = self.create_subscription(
+                    msg_type,
+                    topic,
+                    callback,
+                    input_qos(),  # a fresh profile: the overrides modify it in place
+                    callback_group=self._polled,
+                    qos_overriding_options=QoSOverridingOptions.with_default_policies(),
+                    raw=True,
                 )
+                self._handles.append(sub)
+                self._inputs.append((sub, callback))
         except (RuntimeError, ValueError, InvalidQosOverridesError) as exc:
             self.get_logger().error(f"activate failed: bad QoS override: {exc}")
             self._destroy_handles()
             return TransitionCallbackReturn.FAILURE
+        self._wake = self.create_guard_condition(lambda: None, callback_group=g)
         self._handles += [
+            self._wake,
             self.create_service(Trigger, "~/reconstruct", self._on_trigger, callback_group=g),
             self.create_timer(1.0, self._diagnostics, callback_group=g),
+            self.create_timer(1.0 / poll_rate, self._poll, callback_group=g),
         ]
         if self.p["continuous"]:
             period = 1.0 / max(float(self.p["max_rate"]), 1e-3)
@@ -221,9 +284,11 @@ class ReconstructionNode(LifecycleNode):
                 self.destroy_subscription(h)
             elif isinstance(h, Service):
                 self.destroy_service(h)
+            elif isinstance(h, GuardCondition):
+                self.destroy_guard_condition(h)
             else:
                 self.destroy_timer(h)
-        self._handles = []
+        self._handles, self._inputs = [], []
 
     def on_deactivate(self, state: State) -> TransitionCallbackReturn:
         self._destroy_handles()
@@ -234,6 +299,22 @@ class ReconstructionNode(LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     # ------------------------------------------------------------- inputs
+    def _poll(self) -> None:
+        """Take every queued input message (oldest first) and hand it to its callback."""
+        for sub, callback in self._inputs:
+            for _ in range(MAX_TAKES_PER_POLL):
+                try:
+                    with sub.handle:
+                        taken = sub.handle.take_message(sub.msg_type, sub.raw)
+                except InvalidHandle:  # destroyed by a deactivation meanwhile
+                    break
+                if taken is None:
+                    break
+                try:
+                    callback(taken[0])
+                except Exception as exc:  # one message must not stop the executor
+                    self._fail("internal_error", f"{sub.topic_name}: {type(exc).__name__}: {exc}")
+
     def _count(self, key: str) -> None:
         with self._stats_lock:
             self._counts[key] += 1
@@ -247,16 +328,19 @@ class ReconstructionNode(LifecycleNode):
 
     def _on_image(self, key: str, msg: Any) -> None:
         self._count(key)
-        self.builder.add_image(key, msg)
+        try:
+            self.builder.add_image(key, msg)
+        except ValueError as exc:
+            self._fail("malformed_" + key, f"{key}: {exc}")
 
-    def _on_joints(self, msg: JointState) -> None:
+    def _on_joints(self, msg: Any) -> None:
         self._count("joint_states")
         try:
             self.builder.add_joint_state(msg)
         except ValueError as exc:
             self._fail("malformed_joint_states", f"joint_states: {exc}")
 
-    def _on_tactile(self, msg: PointCloud2) -> None:
+    def _on_tactile(self, msg: Any) -> None:
         self._count("tactile")
         try:
             self.builder.add_tactile(msg)
@@ -300,7 +384,11 @@ class ReconstructionNode(LifecycleNode):
         self.mesh_pub.publish(mesh_to_shape_msg_cdr(rec.vertices, rec.faces))
         self.pose_pub.publish(pose_to_msg(rec.position, rec.quaternion, rec.stamp_ns, rec.frame_id))
 
-    def _on_trigger(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+    async def _on_trigger(
+        self, request: Trigger.Request, response: Trigger.Response
+    ) -> Trigger.Response:
+        # A coroutine: the executor polls it when it wakes and runs the input callbacks
+        # meanwhile; the worker's done callback wakes it through the guard condition.
         if self.rec is None:
             response.success, response.message = False, "node is not configured"
             return response
@@ -308,10 +396,23 @@ class ReconstructionNode(LifecycleNode):
             response.success, response.message = False, "a reconstruction is already running"
             return response
         try:
-            response.success, response.message = self._worker.submit(self._run).result()
+            done: Future = Future()
+            self._worker.submit(self._run).add_done_callback(lambda job: self._finished(job, done))
+            response.success, response.message = await done
         finally:
             self._busy.release()
         return response
+
+    def _finished(self, job: Any, done: Future) -> None:
+        """Worker thread: hand the request's outcome to the awaiting service coroutine."""
+        try:
+            done.set_result(job.result())
+        except Exception as exc:  # cancelled at shutdown, or a bug outside _run's handlers
+            done.set_result((False, f"internal error ({type(exc).__name__}: {exc})"))
+        try:
+            self._wake.trigger()
+        except InvalidHandle:  # deactivated meanwhile: nobody is waiting any more
+            pass
 
     def _continuous(self) -> None:
         if (
@@ -374,21 +475,35 @@ def _shipped_checkpoint() -> str:
 
 
 def main(args: list[str] | None = None) -> None:
-    """Console script ``reconstruction_node``: configure and activate unless autostart=false."""
+    """Console script ``reconstruction_node``: configure and activate unless autostart=false.
+
+    The executor spins on a background thread; reconstructions run on the main thread.
+    """
     rclpy.init(args=args)  # returns None on Jazzy: no context manager
     node = None
+    jobs = MainThreadJobs()
     try:
-        node = ReconstructionNode()
+        node = ReconstructionNode(jobs=jobs)
         if node.get_parameter("autostart").value:
             node.trigger_configure()
             node.trigger_activate()
-        executor = MultiThreadedExecutor(num_threads=4)
+        executor = SingleThreadedExecutor()
         executor.add_node(node)
-        executor.spin()
+        spin = threading.Thread(target=_spin, args=(executor,), name="executor", daemon=True)
+        spin.start()
+        jobs.serve(stop=lambda: not spin.is_alive() or not rclpy.ok())
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        jobs.shutdown()
         if node is not None:
             node.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()
+
+
+def _spin(executor: SingleThreadedExecutor) -> None:
+    try:
+        executor.spin()
+    except ExternalShutdownException:  # SIGINT / rclpy.shutdown: main() sees spin end
+        pass

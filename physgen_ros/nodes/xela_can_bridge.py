@@ -50,8 +50,9 @@ _STAMP_TOLERANCE_NS = 1_000_000_000
 class XelaCanBridge(Node):
     """The bridge node; ``bus_factory`` lets tests substitute a failing bus (not rclpy)."""
 
-    def __init__(self, node_name: str = "xela_can_bridge", *,
-                 bus_factory: BusFactory | None = None, **kwargs) -> None:
+    def __init__(
+        self, node_name: str = "xela_can_bridge", *, bus_factory: BusFactory | None = None, **kwargs
+    ) -> None:
         super().__init__(node_name, **kwargs)
         p = self.declare_parameter
         bus = BusConfig(
@@ -123,15 +124,18 @@ class XelaCanBridge(Node):
         self.pub.publish(readings_to_pointcloud2(readings, self._positions, self.frame_id, stamp))
         if rejected > self._rejected_seen:
             self._rejected_seen = rejected
-            self.get_logger().warning(f"malformed CAN frames so far: {counts}",
-                                      throttle_duration_sec=self._warn_period)
+            self.get_logger().warning(
+                f"malformed CAN frames so far: {counts}", throttle_duration_sec=self._warn_period
+            )
 
     def _on_rezero(self, request, response):
         with self._lock:
             self.decoder.rezero()
         response.success = True
-        response.message = (f"re-zeroing {self.hand.num_taxels} taxels over the next "
-                            f"{self.decoder.config.baseline_samples} readings each")
+        response.message = (
+            f"re-zeroing {self.hand.num_taxels} taxels over the next "
+            f"{self.decoder.config.baseline_samples} readings each"
+        )
         self.get_logger().info(response.message)
         return response
 
@@ -146,9 +150,10 @@ class XelaCanBridge(Node):
             commands = self.decoder.commands
         if src.errors > self._errors_seen:
             self._errors_seen = src.errors
-            self.get_logger().warning(f"CAN bus error ({src.errors} so far, retrying with "
-                                      f"backoff): {src.last_error}",
-                                      throttle_duration_sec=self._warn_period)
+            self.get_logger().warning(
+                f"CAN bus error ({src.errors} so far, retrying with backoff): {src.last_error}",
+                throttle_duration_sec=self._warn_period,
+            )
         frames = src.frames
         prev_frames, prev_accepted, prev_t = self._diag_prev
         dt = max((now - prev_t) * 1e-9, 1e-9)
@@ -165,18 +170,29 @@ class XelaCanBridge(Node):
             bus.level, bus.message = WARN, "no frames"
         else:
             bus.level, bus.message = OK, f"{frame_rate:.0f} frames/s"
-        bus.values = _kv(state=src.state, controller_state=src.bus_state,
-                         frame_rate_hz=f"{frame_rate:.1f}", frames=frames, errors=src.errors,
-                         reconnects=src.reconnects, last_error=src.last_error,
-                         start_commands_seen=commands)
+        bus.values = _kv(
+            state=src.state,
+            controller_state=src.bus_state,
+            frame_rate_hz=f"{frame_rate:.1f}",
+            frames=frames,
+            errors=src.errors,
+            reconnects=src.reconnects,
+            last_error=src.last_error,
+            start_commands_seen=commands,
+        )
         dec = DiagnosticStatus(name=f"{name}: decoder", hardware_id=self._hardware_id())
         bad = sum(rejected.values())
         dec.level = OK if bad == 0 else WARN
-        dec.message = (f"{calibrated}/{self.hand.num_taxels} calibrated, {contacts} in contact"
-                       + (f", {bad} malformed frames" if bad else ""))
-        dec.values = _kv(accepted_rate_hz=f"{accept_rate:.1f}", accepted=accepted,
-                         calibrated_taxels=calibrated, contact_taxels=contacts,
-                         **{f"rejected_{r}": n for r, n in rejected.items()})
+        dec.message = f"{calibrated}/{self.hand.num_taxels} calibrated, {contacts} in contact" + (
+            f", {bad} malformed frames" if bad else ""
+        )
+        dec.values = _kv(
+            accepted_rate_hz=f"{accept_rate:.1f}",
+            accepted=accepted,
+            calibrated_taxels=calibrated,
+            contact_taxels=contacts,
+            **{f"rejected_{r}": n for r, n in rejected.items()},
+        )
         msg = DiagnosticArray(status=[bus, dec])
         msg.header.stamp = self.get_clock().now().to_msg()
         self.diag_pub.publish(msg)

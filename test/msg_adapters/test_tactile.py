@@ -32,10 +32,12 @@ def sample(hand):
     sid, tid = hand.taxel_table()
     n = len(sid)
     readings = TactileReadings(
-        sensor_ids=sid, taxel_ids=tid,
+        sensor_ids=sid,
+        taxel_ids=tid,
         raw=rng.integers(0, 0xFFFF, size=(n, 3)),
         delta=rng.normal(0, 50, size=(n, 3)).astype(np.float32),
-        contact=rng.random(n) < 0.2, calibrated=rng.random(n) < 0.9,
+        contact=rng.random(n) < 0.2,
+        calibrated=rng.random(n) < 0.9,
         stamp=STAMP_NS * 1e-9,
     )
     positions, _ = hand.geometry(sid, tid)
@@ -80,8 +82,9 @@ def test_rosbags_deserialised_message_reads_the_same(sample):
     back, pos = pointcloud2_to_readings(bag_msg)
     _assert_same(readings, back, positions, pos)
     # and a message built for a bag serialises to bytes rclpy reads back
-    built = readings_to_pointcloud2(readings, positions, "l_hand_palm_link", STAMP_NS,
-                                    factory=RosbagsFactory(store))
+    built = readings_to_pointcloud2(
+        readings, positions, "l_hand_palm_link", STAMP_NS, factory=RosbagsFactory(store)
+    )
     cdr = store.serialize_cdr(built, "sensor_msgs/msg/PointCloud2")
     back, pos = pointcloud2_to_readings(deserialize_message(bytes(cdr), PointCloud2))
     _assert_same(readings, back, positions, pos)

@@ -1,0 +1,69 @@
+"""MainThreadJobs: jobs run on the serving thread, in order; errors reach the submitter; a
+shutdown cancels what has not started, so no submitter waits for ever."""
+
+import threading
+import time
+
+import pytest
+
+from physgen_ros.nodes.main_thread_jobs import MainThreadJobs
+
+
+def test_jobs_run_on_the_serving_thread_in_order():
+    jobs = MainThreadJobs(poll_s=0.01)
+    ran: list[tuple[int, int]] = []
+    futures = []
+
+    def submitter():
+        for i in range(5):
+            futures.append(jobs.submit(lambda i=i: ran.append((i, threading.get_ident())) or i))
+
+    t = threading.Thread(target=submitter)
+    t.start()
+    t.join()
+    jobs.serve(stop=lambda: len(ran) == 5)
+    assert [i for i, _ in ran] == list(range(5))
+    assert {ident for _, ident in ran} == {threading.get_ident()}
+    assert [f.result(timeout=1) for f in futures] == list(range(5))
+
+
+def test_an_exception_reaches_the_submitter_and_serving_goes_on():
+    jobs = MainThreadJobs(poll_s=0.01)
+    bad = jobs.submit(lambda: 1 / 0)
+    good = jobs.submit(lambda: "ok")
+    jobs.serve(stop=good.done)
+    with pytest.raises(ZeroDivisionError):
+        bad.result(timeout=1)
+    assert good.result(timeout=1) == "ok"
+
+
+def test_shutdown_cancels_pending_jobs_and_wakes_serve():
+    jobs = MainThreadJobs(poll_s=10.0)  # serve must wake on shutdown, not on its poll
+    server = threading.Thread(target=jobs.serve, args=(lambda: False,))
+    started = threading.Event()
+    release = threading.Event()
+
+    def slow():
+        started.set()
+        release.wait(5)
+        return "finished"
+
+    running = jobs.submit(slow)
+    server.start()
+    assert started.wait(5)
+    pending = jobs.submit(lambda: "never")
+    jobs.shutdown()
+    release.set()
+    server.join(timeout=5)
+    assert not server.is_alive()
+    assert running.result(timeout=1) == "finished"  # the running job completes
+    assert pending.cancelled()
+    assert jobs.submit(lambda: 1).cancelled()  # after shutdown: cancelled at once
+
+
+def test_serve_returns_when_stop_turns_true():
+    jobs = MainThreadJobs(poll_s=0.01)
+    t0 = time.monotonic()
+    deadline = t0 + 0.2
+    jobs.serve(stop=lambda: time.monotonic() > deadline)
+    assert 0.15 < time.monotonic() - t0 < 2.0
