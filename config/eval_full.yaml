@@ -1,20 +1,26 @@
-# Full evaluation preset: every held-out grasp sample, three seeds (paper: averaged over seeds).
+# Full evaluation preset: the held-out grasp set, sized for this 2-core CPU (about an hour).
 #   physgen eval --config config/eval_full.yaml --out runs/eval_full   [--no-noise]
-test: datasets/grasp_test
-seeds: [42, 43, 44]
+# Re-running with the same --out resumes an interrupted run (records.partial.jsonl).
+test: datasets/grasp_test        # 1104 views: 46 held-out grasps × 24 views
+sample_stride: 12                # every 12th view: 92 views, 2 per grasp, all 46 grasps
+seeds: [42]                      # one seed (the paper averages over seeds; the budget does not)
 methods: [ours, ours_no_guidance, baseline]
-checkpoint: null        # null: the shipped Stage A model
+checkpoint: null                 # null: the shipped Stage A model
 bins: 5
 k: 1
 # Ablations (Table 4 analogue): method name → Stage A folder (`physgen train ship`), each
 # evaluated like `ours`; a folder that does not exist is skipped and listed in meta.json.
+# All six are finetuned from the same pretrained model with the same 400-step recipe
+# (docs/training.md); `full_400` is the equal-budget control the ablations compare against
+# (the shipped `ours` finetuned 2100 steps).
 variants:
-  vision_only: runs/stage_a_vision_only
-  no_touch: runs/stage_a_no_touch
-  contact_only: runs/stage_a_contact_only
-  distance_only: runs/stage_a_distance_only
-  no_physics: runs/stage_a_no_physics
-# Robustness: each setting reruns every method on perturbed inputs (eval/noise.py); the
+  full_400: runs/stage_a_s400_full
+  vision_only: runs/stage_a_s400_vision_only
+  no_touch: runs/stage_a_s400_no_touch
+  contact_only: runs/stage_a_s400_contact_only
+  distance_only: runs/stage_a_s400_distance_only
+  no_physics: runs/stage_a_s400_no_physics
+# Robustness: each setting reruns `noise_methods` on perturbed inputs (eval/noise.py); the
 # ground truth stays clean. tactile / hand_eye magnitudes in metres, mask in pixels.
 noise:
   - {name: tactile_3mm, kind: tactile, magnitude: 0.003}
@@ -23,4 +29,5 @@ noise:
   - {name: hand_eye_1cm, kind: hand_eye, magnitude: 0.01}
   - {name: mask_2px, kind: mask, magnitude: 2}
   - {name: mask_5px, kind: mask, magnitude: 5}
+noise_methods: [ours, baseline]
 qualitative: 8          # rows of qualitative.png, spread over the occlusion bins

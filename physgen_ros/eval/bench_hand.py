@@ -50,8 +50,9 @@ def bench_hand_sdf(repeats: int = 20, seed: int = 0, hand: str = "icub_left_hand
         mesh = posed_mesh(model.urdf, dict(zip(model.joint_names, q, strict=True)))
         verts = mesh.vertices @ root[:3, :3].T + root[:3, 3]
         tips = model.fingertip_positions(torch.as_tensor(q), root).numpy()
-        cases.append((torch.as_tensor(q), root, verts, mesh.faces,
-                      canonical_placement(verts, tips)))
+        cases.append(
+            (torch.as_tensor(q), root, verts, mesh.faces, canonical_placement(verts, tips))
+        )
 
     # Step 1: timings first, before any mesh2sdf/libigl call runs in this process.
     fwd, bwd = [], []

@@ -233,8 +233,10 @@ def add_s_pose(
     """
     m = check_points(model_points, "model_points")
     poses = []
-    for rot, trans, name in ((rotation_pred, translation_pred, "pred"),
-                             (rotation_gt, translation_gt, "gt")):
+    for rot, trans, name in (
+        (rotation_pred, translation_pred, "pred"),
+        (rotation_gt, translation_gt, "gt"),
+    ):
         r = check_rotation(rot, f"rotation_{name}")
         t = np.asarray(trans, dtype=np.float64)
         if t.shape != (3,) or not np.isfinite(t).all():

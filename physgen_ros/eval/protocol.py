@@ -108,11 +108,15 @@ class EvalConfig:
     bins : K equal-width occlusion bins over [0, 1]; k : best-of-K of the model methods;
     variants : method name → Stage A folder, each evaluated like ``ours``; noise : input noise
     settings (:class:`~physgen_ros.eval.noise.NoiseSpec` or ``{name, kind, magnitude}``);
-    qualitative : rows of ``qualitative.png`` (0: none).
+    qualitative : rows of ``qualitative.png`` (0: none); sample_stride : every n-th grasp
+    sample of ``test`` (applied before ``max_samples``: views of every grasp, spread over the
+    folder); noise_methods : the methods rerun under each noise setting (None: all).
     """
 
     test: str
     max_samples: int | None = None
+    sample_stride: int = 1
+    noise_methods: tuple[str, ...] | None = None
     seeds: tuple[int, ...] = (42,)
     methods: tuple[str, ...] = METHODS
     checkpoint: str | None = None
@@ -129,6 +133,13 @@ class EvalConfig:
         object.__setattr__(self, "methods", tuple(str(m) for m in self.methods))
         if self.checkpoint is not None:
             object.__setattr__(self, "checkpoint", str(self.checkpoint))
+        if self.noise_methods is not None:
+            object.__setattr__(self, "noise_methods", tuple(str(m) for m in self.noise_methods))
+            unknown = [m for m in self.noise_methods if m not in (*self.methods, *self.variants)]
+            if unknown:
+                raise ValueError(f"noise_methods {unknown} are not among the methods or variants")
+        if self.sample_stride < 1:
+            raise ValueError(f"sample_stride must be ≥ 1, got {self.sample_stride}")
         if not isinstance(self.variants, Mapping):
             raise ValueError(f"variants must map method names to folders, got {self.variants!r}")
         object.__setattr__(self, "variants", {str(k): str(v) for k, v in self.variants.items()})
@@ -174,6 +185,8 @@ class EvalConfig:
         d = asdict(self)
         d["seeds"], d["methods"] = list(self.seeds), list(self.methods)
         d["noise"] = [asdict(n) for n in self.noise]
+        if self.noise_methods is not None:
+            d["noise_methods"] = list(self.noise_methods)
         return d
 
     @property
@@ -249,6 +262,45 @@ def _jsonable(obj: Any) -> Any:
 
 
 # -------------------------------------------------------------------------- run
+class _Progress:
+    """``records.partial.jsonl`` in the output folder: each record as it is made, so a run
+    cut off (a session ends, a machine goes away) resumes where it stopped. The first line
+    is the config; a folder holding another config's records is refused, not mixed."""
+
+    def __init__(self, out: Path, cfg: EvalConfig) -> None:
+        self.path = out / "records.partial.jsonl"
+        self.records: dict[tuple, dict] = {}
+        header = json.dumps({"config": _jsonable(cfg.to_dict())})
+        if self.path.exists():
+            text = self.path.read_text()
+            lines = text.splitlines()
+            if lines and lines[0] != header:
+                raise ValueError(
+                    f"{self.path} holds the records of another eval config; use a new --out "
+                    "folder or delete that file"
+                )
+            for line in lines[1:]:
+                try:
+                    r = json.loads(line)
+                except json.JSONDecodeError:  # a line cut off by the interruption
+                    continue
+                self.records[(r["sample"], r["method"], r["seed"], r["noise"])] = r
+            self._file = self.path.open("a")
+            if not text.endswith("\n"):
+                self._file.write("\n")  # after a cut-off line
+        else:
+            self._file = self.path.open("w")
+            self._file.write(header + "\n")
+        self._file.flush()
+
+    def append(self, rec: dict) -> None:
+        self._file.write(json.dumps(_jsonable(rec)) + "\n")
+        self._file.flush()
+
+    def close(self) -> None:
+        self._file.close()
+
+
 def _available(
     cfg: EvalConfig,
     reconstructor: Any,
@@ -377,6 +429,7 @@ def run_eval(
     indices = [i for i in range(len(ds)) if ds.metadata(i).get("kind") == "grasp"]
     if not indices:
         raise ValueError(f"{cfg.test} has no grasp samples")
+    indices = indices[:: cfg.sample_stride]
     if cfg.max_samples is not None:
         indices = indices[: cfg.max_samples]
     shown = pick_spread(
@@ -386,6 +439,7 @@ def run_eval(
     )
     rows: dict[int, QualitativeRow] = {}
     hands = HandCache(reconstructor)
+    done = _Progress(out, cfg)  # records of an interrupted run with the same config
     records: list[dict] = []
     from physgen_ros.data.samples import sample_observation
 
@@ -408,13 +462,22 @@ def run_eval(
             )
         clean_baseline: dict[str, Prediction] = {}  # deterministic on clean inputs
         for spec in (None, *cfg.noise):
+            run_methods = (
+                methods
+                if spec is None or cfg.noise_methods is None
+                else [m for m in methods if m in cfg.noise_methods]
+            )
             for seed in cfg.seeds:
                 obs, draw = (
                     (clean_obs, None)
                     if spec is None
                     else perturb_observation(clean_obs, spec, noise_rng(spec, idx, seed))
                 )
-                for method in methods:
+                for method in run_methods:
+                    key = (idx, method, seed, None if spec is None else spec.name)
+                    if idx not in rows and key in done.records:  # qualitative rows: rerun
+                        records.append(done.records[key])
+                        continue
                     predict = functools.partial(
                         _predict,
                         method,
@@ -430,6 +493,7 @@ def run_eval(
                     rec = _record(idx, meta, b, method, seed, spec, draw)
                     pred = _evaluate(predict, gt, true_contacts, seed, cfg.metric_kwargs, rec)
                     records.append(rec)
+                    done.append(rec)
                     if idx in rows and spec is None and seed == cfg.seeds[0]:
                         rows[idx].predictions[method] = (
                             None if pred is None else (pred.vertices, pred.faces)
@@ -442,12 +506,12 @@ def run_eval(
                 )
 
     results = aggregate([r for r in records if r["noise"] is None], methods, cfg.bin_names)
+    noisy = [m for m in methods if cfg.noise_methods is None or m in cfg.noise_methods]
     robustness = {
-        spec.name: aggregate(
-            [r for r in records if r["noise"] == spec.name], methods, cfg.bin_names
-        )
+        spec.name: aggregate([r for r in records if r["noise"] == spec.name], noisy, cfg.bin_names)
         for spec in cfg.noise
     }
+    done.close()
     # skipped methods are listed in meta.json and tables.md; results.json holds measured ones
     files = [out / "results.json", out / "records.json", out / "meta.json", out / "tables.md"]
     (out / "results.json").write_text(json.dumps(_jsonable(results), indent=2))

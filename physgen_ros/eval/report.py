@@ -108,7 +108,8 @@ def speed_table(results: dict) -> list[str]:
 def robustness_tables(results: dict, robustness: dict) -> list[str]:
     """Per metric: method × noise setting (the clean column first), All bin."""
     settings = [CLEAN, *robustness]
-    methods = list(results)
+    # the methods rerun under noise (``noise_methods``), in the results' order
+    methods = [m for m in results if any(m in robustness[s] for s in robustness)]
 
     def cell(setting: str, m: str) -> dict | None:
         source = results if setting == CLEAN else robustness[setting]

@@ -3,6 +3,7 @@ untrained models as ours / ours_no_guidance / a variant, input noise, the qualit
 
 import json
 import math
+from dataclasses import replace
 
 import pytest
 import torch
@@ -274,6 +275,7 @@ def test_the_eval_presets_load():
     }
     assert [n.magnitude for n in full.noise if n.kind == "hand_eye"] == [0.005, 0.01]
     assert "vision_only" in full.variants and full.qualitative > 0
+    assert full.noise_methods == ("ours", "baseline") and full.sample_stride > 1
     assert full.to_dict()["noise"][0] == {
         "name": "tactile_3mm",
         "kind": "tactile",
@@ -281,3 +283,53 @@ def test_the_eval_presets_load():
     }
     quick = EvalConfig.from_dict(yaml.safe_load(config_path("eval_quick.yaml").read_text()))
     assert quick.variants == {} and len(quick.noise) == 3
+
+
+def test_stride_noise_methods_and_resume_after_an_interruption(grasp_dir, tmp_path):
+    torch.set_num_threads(1)
+    rec = _blob_reconstructor(0)
+    calls = []
+    reconstruct = rec.reconstruct
+    rec.reconstruct = lambda *a, **kw: calls.append(1) or reconstruct(*a, **kw)
+    cfg = EvalConfig(
+        test=str(grasp_dir),
+        sample_stride=2,  # of the 2 grasp views: view 0 only
+        seeds=(0,),
+        methods=("ours", "baseline"),
+        noise=NOISE[:2],
+        noise_methods=("baseline",),
+        qualitative=0,
+        metric_kwargs=QUICK_METRICS,
+    )
+    out = run_eval(cfg, tmp_path, reconstructor=rec)
+    recs = out["records"]
+    # one sample; ours clean only, the baseline clean and under both noise settings
+    assert {r["sample"] for r in recs} == {0}
+    assert sorted((r["method"], r["noise"] or "") for r in recs) == [
+        ("baseline", ""),
+        ("baseline", "hand_eye_5mm"),
+        ("baseline", "tactile_3mm"),
+        ("ours", ""),
+    ]
+    assert len(calls) == 1
+    assert all(list(v) == ["baseline"] for v in out["robustness"].values())
+    robust = (tmp_path / "tables.md").read_text().split("## Robustness")[1].split("\n## ")[0]
+    assert "| baseline |" in robust and "| ours |" not in robust
+    # a rerun in the same folder reuses every record (nothing predicted again) ...
+    partial = (tmp_path / "records.partial.jsonl").read_text().splitlines()
+    assert len(partial) == 1 + len(recs)
+    again = run_eval(cfg, tmp_path, reconstructor=rec)
+    assert len(calls) == 1 and again["records"] == json.loads(json.dumps(recs, default=float))
+    # ... also after a cut-off line; the lost record is made again
+    (tmp_path / "records.partial.jsonl").write_text(
+        "\n".join(partial[:-1]) + "\n" + partial[-1][:9]
+    )
+    run_eval(cfg, tmp_path, reconstructor=rec)
+    assert len(calls) == 1 + (json.loads(partial[-1])["method"] == "ours")
+    # another config in the same folder is refused, not mixed in
+    with pytest.raises(ValueError, match="another eval config"):
+        run_eval(replace(cfg, seeds=(1,)), tmp_path, reconstructor=rec)
+    with pytest.raises(ValueError, match="not among the methods"):
+        replace(cfg, noise_methods=("vision_only",))
+    with pytest.raises(ValueError, match="sample_stride"):
+        replace(cfg, sample_stride=0)
