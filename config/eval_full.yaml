@@ -2,8 +2,10 @@
 #   physgen eval --config config/eval_full.yaml --out runs/eval_full   [--no-noise]
 # Re-running with the same --out resumes an interrupted run (records.partial.jsonl).
 test: datasets/grasp_test        # 1104 views: 46 held-out grasps × 24 views
-sample_stride: 12                # every 12th view: 92 views, 2 per grasp, all 46 grasps
+samples_per_bin: 10              # ≤ 10 views per occlusion bin, spread over the folder: 50
 seeds: [42]                      # one seed (the paper averages over seeds; the budget does not)
+# EMD on 1024-point samples (exact assignment): 2048 took 3.4 s per pair on these meshes
+metric_kwargs: {n_emd_points: 1024}
 methods: [ours, ours_no_guidance, baseline]
 checkpoint: null                 # null: the shipped Stage A model
 bins: 5

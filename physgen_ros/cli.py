@@ -189,7 +189,18 @@ def _cmd_eval(args: argparse.Namespace) -> int:
             reconstructor = Reconstructor.from_checkpoint(cfg.checkpoint or default_checkpoint())
         except FileNotFoundError as exc:
             print(f"physgen eval: model methods skipped: {exc}", file=sys.stderr)
-    result = run_eval(cfg, args.out, reconstructor=reconstructor, progress=True)
+    shard = None
+    if args.shard:
+        try:
+            i, n = (int(x) for x in args.shard.split("/"))
+        except ValueError:
+            print(f"physgen eval: --shard wants I/N, got {args.shard!r}", file=sys.stderr)
+            return 2
+        shard = (i, n)
+    result = run_eval(cfg, args.out, reconstructor=reconstructor, progress=True, shard=shard)
+    if shard is not None:
+        print(json.dumps({"shard": args.shard, "records": len(result["records"])}))
+        return 0
     print(json.dumps({"files": result["files"], "skipped": result["skipped"]}, indent=2))
     return 0
 
@@ -320,6 +331,11 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--config", required=True, help="config/eval_full.yaml or eval_quick.yaml")
     ev.add_argument("--out", required=True)
     ev.add_argument("--quick", action="store_true", help="≤ 6 samples, one seed")
+    ev.add_argument(
+        "--shard",
+        help="I/N: compute every N-th sample from the I-th into --out and stop; run N of "
+        "these in parallel, then once without --shard to write the outputs",
+    )
     ev.add_argument(
         "--no-noise", action="store_true", help="clean inputs only (skip the config's noise runs)"
     )

@@ -92,6 +92,7 @@ __all__ = [
     "aggregate",
     "load_variants",
     "occlusion_bin",
+    "per_bin_spread",
     "render_tables",
     "run_eval",
 ]
@@ -110,12 +111,16 @@ class EvalConfig:
     settings (:class:`~physgen_ros.eval.noise.NoiseSpec` or ``{name, kind, magnitude}``);
     qualitative : rows of ``qualitative.png`` (0: none); sample_stride : every n-th grasp
     sample of ``test`` (applied before ``max_samples``: views of every grasp, spread over the
-    folder); noise_methods : the methods rerun under each noise setting (None: all).
+    folder); samples_per_bin : at most this many samples per occlusion bin, evenly spread
+    over each bin's samples in folder order (None: all) — the held-out views are mostly
+    lightly occluded, so a budget spent evenly over the folder leaves B4/B5 nearly empty;
+    noise_methods : the methods rerun under each noise setting (None: all).
     """
 
     test: str
     max_samples: int | None = None
     sample_stride: int = 1
+    samples_per_bin: int | None = None
     noise_methods: tuple[str, ...] | None = None
     seeds: tuple[int, ...] = (42,)
     methods: tuple[str, ...] = METHODS
@@ -138,6 +143,8 @@ class EvalConfig:
             unknown = [m for m in self.noise_methods if m not in (*self.methods, *self.variants)]
             if unknown:
                 raise ValueError(f"noise_methods {unknown} are not among the methods or variants")
+        if self.samples_per_bin is not None and self.samples_per_bin < 1:
+            raise ValueError(f"samples_per_bin must be ≥ 1 or None, got {self.samples_per_bin}")
         if self.sample_stride < 1:
             raise ValueError(f"sample_stride must be ≥ 1, got {self.sample_stride}")
         if not isinstance(self.variants, Mapping):
@@ -261,22 +268,37 @@ def _jsonable(obj: Any) -> Any:
     return obj
 
 
+def per_bin_spread(ratios: Sequence[tuple[int, float]], bins: int, n: int) -> list[int]:
+    """Up to ``n`` sample indices per occlusion bin, evenly spaced within each bin's samples
+    (in the given order), returned in that order."""
+    by_bin: dict[str, list[int]] = {}
+    for i, r in ratios:
+        by_bin.setdefault(occlusion_bin(r, bins), []).append(i)
+    keep: set[int] = set()
+    for members in by_bin.values():
+        picks = np.rint(np.linspace(0, len(members) - 1, min(n, len(members)))).astype(int)
+        keep.update(members[p] for p in picks)
+    return [i for i, _ in ratios if i in keep]
+
+
 # -------------------------------------------------------------------------- run
 class _Progress:
-    """``records.partial.jsonl`` in the output folder: each record as it is made, so a run
-    cut off (a session ends, a machine goes away) resumes where it stopped. The first line
-    is the config; a folder holding another config's records is refused, not mixed."""
+    """``records.partial[.I-of-N].jsonl`` in the output folder: each record as it is made, so
+    a run cut off (a session ends, a machine goes away) resumes where it stopped, and the
+    records of shard runs (``shard=(I, N)``: parallel processes) are reused by the final,
+    unsharded run. The first line of each file is the config; a folder holding another
+    config's records is refused, not mixed."""
 
-    def __init__(self, out: Path, cfg: EvalConfig) -> None:
-        self.path = out / "records.partial.jsonl"
+    def __init__(self, out: Path, cfg: EvalConfig, shard: tuple[int, int] | None = None) -> None:
+        suffix = "" if shard is None else f".{shard[0]}-of-{shard[1]}"
+        self.path = out / f"records.partial{suffix}.jsonl"
         self.records: dict[tuple, dict] = {}
         header = json.dumps({"config": _jsonable(cfg.to_dict())})
-        if self.path.exists():
-            text = self.path.read_text()
-            lines = text.splitlines()
+        for path in sorted(out.glob("records.partial*.jsonl")):
+            lines = path.read_text().splitlines()
             if lines and lines[0] != header:
                 raise ValueError(
-                    f"{self.path} holds the records of another eval config; use a new --out "
+                    f"{path} holds the records of another eval config; use a new --out "
                     "folder or delete that file"
                 )
             for line in lines[1:]:
@@ -285,12 +307,12 @@ class _Progress:
                 except json.JSONDecodeError:  # a line cut off by the interruption
                     continue
                 self.records[(r["sample"], r["method"], r["seed"], r["noise"])] = r
-            self._file = self.path.open("a")
-            if not text.endswith("\n"):
-                self._file.write("\n")  # after a cut-off line
-        else:
-            self._file = self.path.open("w")
+        text = self.path.read_text() if self.path.exists() else ""
+        self._file = self.path.open("a")
+        if not text:
             self._file.write(header + "\n")
+        elif not text.endswith("\n"):
+            self._file.write("\n")  # after a cut-off line
         self._file.flush()
 
     def append(self, rec: dict) -> None:
@@ -396,6 +418,7 @@ def run_eval(
     reconstructor: Any = None,
     progress: bool = False,
     variants: Mapping[str, Any] | None = None,
+    shard: tuple[int, int] | None = None,
 ) -> dict:
     """Evaluate ``cfg.methods`` and ``cfg.variants`` on ``cfg.test``, clean and under each
     ``cfg.noise`` setting, and write the outputs into ``out_dir``.
@@ -408,6 +431,11 @@ def run_eval(
 
     Returns ``{"results": method → bin → metric, "robustness": noise → method → bin → metric,
     "skipped": method → reason, "records": [...], "config": ..., "files": [...]}``.
+
+    ``shard=(I, N)`` (0 ≤ I < N): compute only every N-th sample from the I-th, leaving out
+    the qualitative ones, into ``records.partial.I-of-N.jsonl``, and write nothing else
+    (returns ``{"records": [...], "files": []}``); N such processes in parallel, then one
+    unsharded run in the same folder reuses their records and writes the outputs.
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -430,6 +458,12 @@ def run_eval(
     if not indices:
         raise ValueError(f"{cfg.test} has no grasp samples")
     indices = indices[:: cfg.sample_stride]
+    if cfg.samples_per_bin is not None:
+        indices = per_bin_spread(
+            [(i, float(ds.metadata(i)["occlusion_ratio"])) for i in indices],
+            cfg.bins,
+            cfg.samples_per_bin,
+        )
     if cfg.max_samples is not None:
         indices = indices[: cfg.max_samples]
     shown = pick_spread(
@@ -439,7 +473,12 @@ def run_eval(
     )
     rows: dict[int, QualitativeRow] = {}
     hands = HandCache(reconstructor)
-    done = _Progress(out, cfg)  # records of an interrupted run with the same config
+    if shard is not None and not (0 <= shard[0] < shard[1]):
+        raise ValueError(f"shard must be (I, N) with 0 ≤ I < N, got {shard}")
+    done = _Progress(out, cfg, shard)  # records of interrupted or shard runs, same config
+    if shard is not None:
+        rest = [i for i in indices if i not in shown]
+        indices, shown = rest[shard[0] :: shard[1]], []
     records: list[dict] = []
     from physgen_ros.data.samples import sample_observation
 
@@ -512,6 +551,8 @@ def run_eval(
         for spec in cfg.noise
     }
     done.close()
+    if shard is not None:
+        return {"records": records, "files": []}
     # skipped methods are listed in meta.json and tables.md; results.json holds measured ones
     files = [out / "results.json", out / "records.json", out / "meta.json", out / "tables.md"]
     (out / "results.json").write_text(json.dumps(_jsonable(results), indent=2))

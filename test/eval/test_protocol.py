@@ -21,6 +21,7 @@ from physgen_ros.eval.protocol import (
     aggregate,
     load_variants,
     occlusion_bin,
+    per_bin_spread,
     run_eval,
 )
 from physgen_ros.eval.qualitative import CELL_PX, pick_spread
@@ -181,6 +182,13 @@ def test_variants_are_loaded_from_their_folders_or_skipped(tmp_path):
         EvalConfig(test="x", noise=(NOISE[0], NOISE[0]))
 
 
+def test_per_bin_spread_caps_each_bin_and_keeps_the_order():
+    ratios = [(i, r) for i, r in enumerate([0.01, 0.02, 0.03, 0.04, 0.05, 0.5, 0.9, 0.95])]
+    assert per_bin_spread(ratios, 5, 2) == [0, 4, 5, 6, 7]
+    assert per_bin_spread(ratios, 5, 3) == [0, 2, 4, 5, 6, 7]
+    assert per_bin_spread(ratios, 5, 100) == list(range(8))
+
+
 def test_pick_spread_covers_the_bins():
     ratios = [(0, 0.05), (1, 0.1), (2, 0.15), (3, 0.5), (4, 0.55), (5, 0.95)]
     assert pick_spread(ratios, 5, 3) == [0, 3, 5]
@@ -275,7 +283,7 @@ def test_the_eval_presets_load():
     }
     assert [n.magnitude for n in full.noise if n.kind == "hand_eye"] == [0.005, 0.01]
     assert "vision_only" in full.variants and full.qualitative > 0
-    assert full.noise_methods == ("ours", "baseline") and full.sample_stride > 1
+    assert full.noise_methods == ("ours", "baseline") and full.samples_per_bin == 10
     assert full.to_dict()["noise"][0] == {
         "name": "tactile_3mm",
         "kind": "tactile",
@@ -326,6 +334,17 @@ def test_stride_noise_methods_and_resume_after_an_interruption(grasp_dir, tmp_pa
     )
     run_eval(cfg, tmp_path, reconstructor=rec)
     assert len(calls) == 1 + (json.loads(partial[-1])["method"] == "ours")
+    # shards: records only, reused by the final run in the same folder
+    both = replace(cfg, sample_stride=1)
+    shards = tmp_path / "sharded"
+    parts = [run_eval(both, shards, reconstructor=rec, shard=(i, 2)) for i in range(2)]
+    assert [{r["sample"] for r in p["records"]} for p in parts] == [{0}, {1}]
+    assert parts[0]["files"] == [] and not (shards / "results.json").exists()
+    n_calls = len(calls)
+    final = run_eval(both, shards, reconstructor=rec)
+    assert len(calls) == n_calls and len(final["records"]) == 8
+    with pytest.raises(ValueError, match="shard"):
+        run_eval(both, shards, reconstructor=rec, shard=(2, 2))
     # another config in the same folder is refused, not mixed in
     with pytest.raises(ValueError, match="another eval config"):
         run_eval(replace(cfg, seeds=(1,)), tmp_path, reconstructor=rec)
