@@ -1,8 +1,11 @@
-# Full evaluation preset: the held-out grasp set, sized for this 2-core CPU (about an hour).
-#   physgen eval --config config/eval_full.yaml --out runs/eval_full   [--no-noise]
-# Re-running with the same --out resumes an interrupted run (records.partial.jsonl).
+# Full evaluation preset: the held-out grasp set, sized for this 2-core CPU (~40 min as two
+# --shard processes and a final run; docs/results.md):
+#   physgen eval --config config/eval_full.yaml --out runs/eval_full --shard 0/2 &
+#   physgen eval --config config/eval_full.yaml --out runs/eval_full --shard 1/2
+#   physgen eval --config config/eval_full.yaml --out runs/eval_full     # reuses, writes
+# Re-running with the same --out resumes an interrupted run (records.partial*.jsonl).
 test: datasets/grasp_test        # 1104 views: 46 held-out grasps × 24 views
-samples_per_bin: 10              # ≤ 10 views per occlusion bin, spread over the folder: 50
+samples_per_bin: 8               # ≤ 8 views per occlusion bin, spread over the folder: 40
 seeds: [42]                      # one seed (the paper averages over seeds; the budget does not)
 # EMD on 1024-point samples (exact assignment): 2048 took 3.4 s per pair on these meshes
 metric_kwargs: {n_emd_points: 1024}
@@ -32,4 +35,4 @@ noise:
   - {name: mask_2px, kind: mask, magnitude: 2}
   - {name: mask_5px, kind: mask, magnitude: 5}
 noise_methods: [ours, baseline]
-qualitative: 8          # rows of qualitative.png, spread over the occlusion bins
+qualitative: 4          # rows of qualitative.png, spread over the occlusion bins

@@ -283,7 +283,7 @@ def test_the_eval_presets_load():
     }
     assert [n.magnitude for n in full.noise if n.kind == "hand_eye"] == [0.005, 0.01]
     assert "vision_only" in full.variants and full.qualitative > 0
-    assert full.noise_methods == ("ours", "baseline") and full.samples_per_bin == 10
+    assert full.noise_methods == ("ours", "baseline") and full.samples_per_bin == 8
     assert full.to_dict()["noise"][0] == {
         "name": "tactile_3mm",
         "kind": "tactile",
