@@ -54,7 +54,8 @@ class ObservationBuilder:
         self.hand, self.cfg = hand, cfg or BuilderConfig()
         self.mount = mount
         keys = [k for k in IMAGE_KEYS if k != "hand_mask" or self.cfg.use_hand_mask]
-        self.sync = ApproximateTimeSync(keys, int(self.cfg.sync_slop * 1e9))
+        slop = int(self.cfg.sync_slop * 1e9)
+        self.sync = ApproximateTimeSync(keys, slop, jump_ns=max(1_000_000_000, 2 * slop))
         self.joints = LatestBefore("joint_states", int(self.cfg.joint_max_age * 1e9))
         self.tactile = LatestBefore("tactile", int(self.cfg.tactile_max_age * 1e9))
 

@@ -3,7 +3,10 @@
 - :class:`ApproximateTimeSync` groups one message per stream (image, masks, camera_info) whose
   stamps lie within ``slop`` of each other. Each new message is a pivot: for every other
   stream the buffered message closest in time is taken; the group is complete when all are
-  within ``slop`` of the pivot. The newest complete group is kept.
+  within ``slop`` of the pivot. The newest complete group is kept — except that a group
+  more than ``jump_ns`` (1 s) older than it replaces it: time went backwards (a looped bag, a
+  simulator reset) or the kept group carried a bogus future stamp, which would otherwise
+  hide every real group until the clock caught up.
 - :class:`LatestBefore` answers "the latest message of this stream at or before time t, no
   older than ``max_age``" (joint_states, tactile relative to the image stamp) and says why not
   when there is none.
@@ -27,11 +30,18 @@ class StaleInput(ValueError):
 class ApproximateTimeSync:
     """Newest group of messages, one per key, with stamps within ``slop_ns`` of each other."""
 
-    def __init__(self, keys: Sequence[str], slop_ns: int, queue_size: int = 10) -> None:
+    def __init__(
+        self,
+        keys: Sequence[str],
+        slop_ns: int,
+        queue_size: int = 10,
+        jump_ns: int = 1_000_000_000,
+    ) -> None:
         if not keys or len(set(keys)) != len(keys):
             raise ValueError(f"keys must be distinct and non-empty, got {list(keys)}")
-        if slop_ns < 0 or queue_size < 1:
-            raise ValueError("slop must be ≥ 0 and queue_size ≥ 1")
+        if slop_ns < 0 or queue_size < 1 or jump_ns <= slop_ns:
+            raise ValueError("slop must be ≥ 0, queue_size ≥ 1 and jump > slop")
+        self.jump_ns = int(jump_ns)
         self.keys = tuple(keys)
         self.slop_ns = int(slop_ns)
         self._queues: dict[str, deque[tuple[int, Any]]] = {
@@ -54,7 +64,11 @@ class ApproximateTimeSync:
                 if best is None or abs(best[0] - stamp_ns) > self.slop_ns:
                     return None
                 group[other] = best[1]
-            if self._latest is None or stamp_ns >= self._latest[0]:
+            if (
+                self._latest is None
+                or stamp_ns >= self._latest[0]
+                or self._latest[0] - stamp_ns > self.jump_ns
+            ):
                 self._latest = (int(stamp_ns), group)
             return group
 

@@ -26,6 +26,29 @@ def test_groups_form_within_slop_only():
     assert sync.status()["mask"] == 201 * MS
 
 
+def test_a_bogus_future_group_does_not_hide_the_real_ones():
+    sync = ApproximateTimeSync(["image", "mask"], slop_ns=10 * MS)
+    s = 1000 * MS
+    for t in (10 * s, 10 * s + 66 * MS):  # 10 s, then one frame later
+        sync.add("image", t, f"i{t}")
+        sync.add("mask", t, f"m{t}")
+    assert sync.latest()[0] == 10 * s + 66 * MS
+    # slightly out of order (within the jump): the newer group stays
+    sync.add("mask", 10 * s + 30 * MS, "late")
+    assert sync.add("image", 10 * s + 31 * MS, "late-i") is not None
+    assert sync.latest()[0] == 10 * s + 66 * MS
+    # a group stamped an hour ahead is kept while it is the newest ...
+    sync.add("image", 3600 * s, "future-i")
+    sync.add("mask", 3600 * s, "future-m")
+    assert sync.latest()[0] == 3600 * s
+    # ... and replaced by the next real group instead of hiding it for an hour
+    sync.add("image", 10 * s + 133 * MS, "i-real")
+    sync.add("mask", 10 * s + 133 * MS, "m-real")
+    assert sync.latest() == (10 * s + 133 * MS, {"mask": "m-real", "image": "i-real"})
+    with pytest.raises(ValueError, match="jump"):
+        ApproximateTimeSync(["a", "b"], slop_ns=2 * s, jump_ns=s)
+
+
 def test_latest_before_and_staleness():
     js = LatestBefore("joint_states", max_age_ns=50 * MS)
     with pytest.raises(StaleInput, match="no joint_states received"):
