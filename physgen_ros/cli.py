@@ -218,9 +218,23 @@ def _bench_registry() -> dict[str, Callable[[argparse.Namespace], dict]]:
 
 
 def _bench_node(args: argparse.Namespace) -> dict:
+    import yaml
+
     from physgen_ros.eval.bench_node import bench_node
 
-    return bench_node(args.checkpoint, repeats=args.repeats, steps=args.steps, idle_s=args.idle_s)
+    params = {}
+    for item in args.param:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise SystemExit(f"physgen bench node: --param wants NAME=VALUE, got {item!r}")
+        params[key] = yaml.safe_load(value)  # 20 → int, 20.0 → float, true → bool
+    return bench_node(
+        args.checkpoint,
+        repeats=args.repeats,
+        steps=args.steps,
+        idle_s=args.idle_s,
+        node_params=params,
+    )
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
@@ -363,6 +377,13 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--repeats", type=int, default=5, help="timed repetitions")
     bench.add_argument("--checkpoint", default=None, help="stage-a, node: Stage A folder")
     bench.add_argument("--steps", type=int, default=None, help="node: sampler steps")
+    bench.add_argument(
+        "--param",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="node: a reconstruction_node parameter, e.g. input_poll_rate=20.0 (repeatable)",
+    )
     bench.add_argument(
         "--idle-s", type=float, default=5.0, help="node: idle window for idle_cpu_percent [s]"
     )

@@ -233,6 +233,7 @@ def bench_node(
     steps: int | None = None,
     *,
     idle_s: float = 5.0,
+    node_params: dict[str, Any] | None = None,
 ) -> dict:
     """Benchmark the reconstruction node in its own process; one flat dict (a JSON line).
 
@@ -276,6 +277,7 @@ def bench_node(
         }
         if steps is not None:
             params["steps"] = int(steps)
+        params.update(node_params or {})  # e.g. input_poll_rate; reported as node_params
         params_file = tmp / "params.yaml"
         params_file.write_text(yaml.safe_dump({"/**": {"ros__parameters": params}}))
         msgs = sample_messages(
@@ -356,6 +358,7 @@ def bench_node(
         "model": model,
         "steps": steps,
         "repeats": repeats,
+        "node_params": dict(node_params or {}),
         "trigger_to_marker_ms_median": round(float(np.median(latencies)), 1),
         "trigger_to_marker_ms_min": round(float(np.min(latencies)), 1),
         "trigger_to_marker_ms_max": round(float(np.max(latencies)), 1),
