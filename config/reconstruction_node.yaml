@@ -1,6 +1,6 @@
 # Parameters of reconstruction_node (defaults; see physgen_ros/nodes/reconstruction_node.py).
 # ros2 run physgen_ros reconstruction_node --ros-args --params-file config/reconstruction_node.yaml
-# Input QoS defaults to sensor data (best effort, keep last 5, volatile), per input overridable
+# Input QoS defaults to sensor data (best effort, keep last 10, volatile), per input overridable
 # with rclpy's read-only qos_overrides parameters (declared on activate; the topic is the
 # resolved name, so under a namespace it starts with it), e.g. for a reliable camera driver:
 #   /**:
@@ -10,7 +10,7 @@
 #           subscription:
 #             reliability: reliable   # best_effort | reliable
 #             history: keep_last      # keep_last | keep_all
-#             depth: 5
+#             depth: 10
 # or on the command line: -p qos_overrides./camera/image.subscription.reliability:=reliable
 /**:
   ros__parameters:
@@ -29,4 +29,4 @@
     guidance: true              # physics guidance during sampling
     continuous: false           # reconstruct continuously ...
     max_rate: 0.5               # [Hz] ... at most this often
-    input_poll_rate: 50.0       # [Hz] inputs are taken in batches this often (one executor wake)
+    input_poll_rate: 20.0       # [Hz] inputs are taken in batches this often (one executor wake)

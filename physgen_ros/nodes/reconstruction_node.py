@@ -9,7 +9,7 @@ A thin shell over :class:`physgen_ros.pipeline.Reconstructor`:
   convention), ``camera/camera_info``, ``masks/object``, ``masks/hand`` (optional: without it
   the hand mask is rendered from FK), ``joint_states``, ``tactile`` (optional: without it the
   reconstruction is touch-free and says so).
-- QoS per input: sensor data (best effort, keep last 5, volatile) by default, which hears
+- QoS per input: sensor data QoS (best effort, volatile) with keep last 10 by default, which hears
   best-effort and reliable publishers alike and never holds a driver back. rclpy's standard
   read-only parameters ``qos_overrides.<topic>.subscription.{reliability,history,depth}``
   change it per input (``<topic>`` is the resolved name: ``/camera/image`` in the root
@@ -92,11 +92,11 @@ PARAMETERS: dict[str, Any] = {
     "guidance": True,
     "continuous": False,
     "max_rate": 0.5,  # [Hz] continuous mode
-    "input_poll_rate": 50.0,  # [Hz] inputs are taken in batches this often (see _PolledInputs)
+    "input_poll_rate": 20.0,  # [Hz] inputs are taken in batches this often (see _PolledInputs)
 }
 
 
-INPUT_DEPTH = 5
+INPUT_DEPTH = 10  # 100 ms of a 100 Hz input: twice one 20 Hz poll period
 MAX_TAKES_PER_POLL = 4 * INPUT_DEPTH  # per input and poll: a flood cannot hold the timer
 
 
@@ -107,8 +107,9 @@ class _PolledInputs(CallbackGroup):
     every message (camera group at 15 Hz, joint_states and tactile at 100 Hz) the node spent
     13 % of a core idle and stole the GIL from the reconstruction. A timer takes every queued
     message at ``input_poll_rate`` instead (``_poll``): one wake per period, whatever the input
-    rates. The price is up to one period of extra age, far below ``joint_max_age``; the depth-5
-    queues hold 100 ms of a 50 Hz poll at 100 Hz.
+    rates. The price is up to one period (50 ms at 20 Hz) of extra age, well below
+    ``joint_max_age``; the depth-10 queues hold two periods of a 100 Hz input. Measured
+    (``physgen bench node``, 20 s idle): 5.1 % of a core at 50 Hz, 3.5 % at 20 Hz.
 
     The subscriptions' QoS event handlers (incompatible QoS or type warnings) belong to the
     group too and are never waited on: their status condition stays triggered while data
@@ -127,7 +128,7 @@ class _PolledInputs(CallbackGroup):
 
 
 def input_qos() -> QoSProfile:
-    """The inputs' default QoS: sensor data (best effort, keep last 5, volatile)."""
+    """The inputs' default QoS: sensor data (best effort, volatile), keep last 10."""
     return QoSProfile(
         history=HistoryPolicy.KEEP_LAST,
         depth=INPUT_DEPTH,

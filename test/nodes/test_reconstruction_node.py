@@ -59,7 +59,7 @@ def test_trigger_publishes_marker_mesh_and_pose_with_the_image_stamp(sample):
         qos = {sub.topic_name: sub.qos_profile for sub in ros.node.subscriptions}
         for topic, _ in INPUTS.values():
             assert qos["/" + topic].reliability == ReliabilityPolicy.BEST_EFFORT
-            assert qos["/" + topic].depth == 5
+            assert qos["/" + topic].depth == 10
     finally:
         ros.close()
 
