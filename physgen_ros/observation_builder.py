@@ -60,6 +60,18 @@ class ObservationBuilder:
         self.tactile = LatestBefore("tactile", int(self.cfg.tactile_max_age * 1e9))
 
     # --------------------------------------------------------------- inputs
+    def add(self, key: str, msg: Any) -> None:
+        """Buffer ``msg`` of input ``key`` (:data:`IMAGE_KEYS`, ``joint_states``, ``tactile``);
+        ValueError when it cannot be buffered (no readable stamp, unknown key)."""
+        if key in IMAGE_KEYS:
+            self.add_image(key, msg)
+        elif key == "joint_states":
+            self.add_joint_state(msg)
+        elif key == "tactile":
+            self.add_tactile(msg)
+        else:
+            raise ValueError(f"unknown input {key!r}")
+
     def add_image(self, key: str, msg: Any) -> bool:
         """Buffer image / camera_info / mask ``msg``; True when it completes a group."""
         return self.sync.add(key, message_stamp_ns(msg), msg) is not None
@@ -73,19 +85,14 @@ class ObservationBuilder:
         self.tactile.add(message_stamp_ns(msg), msg)
 
     # ---------------------------------------------------------- observation
-    def _joints(self, t: int) -> dict[str, float]:
-        msg = resolve(self.joints.get(t)[1])
+    @staticmethod
+    def _converted(buffer: LatestBefore, t: int, convert: Any) -> Any:
+        """``convert`` of ``buffer``'s message for image stamp ``t``, errors named by stream."""
+        msg = resolve(buffer.get(t)[1])
         try:
-            return joint_state_to_positions(msg)
+            return convert(msg)
         except ValueError as exc:
-            raise ValueError(f"joint_states: {exc}") from exc
-
-    def _tactile(self, t: int) -> Any:
-        msg = resolve(self.tactile.get(t)[1])
-        try:
-            return pointcloud2_to_readings(msg)[0]
-        except ValueError as exc:
-            raise ValueError(f"tactile: {exc}") from exc
+            raise ValueError(f"{buffer.name}: {exc}") from exc
 
     def _camera_T_root(self, positions: dict[str, float]) -> np.ndarray:
         if isinstance(self.mount, np.ndarray):
@@ -113,12 +120,16 @@ class ObservationBuilder:
         intr = camera_info_to_intrinsics(group["camera_info"])
         obj = image_to_mask(group["object_mask"])
         hand_mask = image_to_mask(group["hand_mask"]) if "hand_mask" in group else None
-        positions = self._joints(t)
+        positions = self._converted(self.joints, t, joint_state_to_positions)
         missing = [n for n in self.hand.joint_names if n not in positions]
         if missing:
             raise ValueError(f"joint_states lacks the hand's joints {missing}")
         q = {n: positions[n] for n in self.hand.joint_names}
-        tactile = self._tactile(t) if self.cfg.use_tactile else None
+        tactile = (
+            self._converted(self.tactile, t, lambda m: pointcloud2_to_readings(m)[0])
+            if self.cfg.use_tactile
+            else None
+        )
         return Observation(
             rgb=rgb,
             object_mask=obj,

@@ -30,7 +30,7 @@ from rosbags.serde import SerdeError
 from msg_adapters.factory import rclpy_class
 from physgen_ros.data.bags import GROUND_TRUTH_FILE, OBJECT_MESH_FILE, TOPICS
 from physgen_ros.hand_mount import pose_matrix
-from physgen_ros.observation_builder import IMAGE_KEYS, BuilderConfig, ObservationBuilder
+from physgen_ros.observation_builder import BuilderConfig, ObservationBuilder
 from physgen_ros.pipeline import Reconstructor
 from physgen_ros.preview import write_outputs
 
@@ -118,12 +118,8 @@ def replay_bag(
                 frames.append({"error": f"{conn.topic}: {exc}"})
                 continue
             try:
-                if key in IMAGE_KEYS:
-                    builder.add_image(key, msg)
-                elif key == "joint_states":
-                    builder.add_joint_state(msg)
-                elif key == "tactile" and cfg.use_tactile:
-                    builder.add_tactile(msg)
+                if key != "tactile" or cfg.use_tactile:
+                    builder.add(key, msg)
             except ValueError as exc:
                 skipped[f"malformed_{key}"] = skipped.get(f"malformed_{key}", 0) + 1
                 frames.append({"error": f"{conn.topic}: {exc}"})

@@ -544,15 +544,15 @@ def run_eval(
                     flush=True,
                 )
 
+    done.close()
+    if shard is not None:
+        return {"records": records, "files": []}
     results = aggregate([r for r in records if r["noise"] is None], methods, cfg.bin_names)
     noisy = [m for m in methods if cfg.noise_methods is None or m in cfg.noise_methods]
     robustness = {
         spec.name: aggregate([r for r in records if r["noise"] == spec.name], noisy, cfg.bin_names)
         for spec in cfg.noise
     }
-    done.close()
-    if shard is not None:
-        return {"records": records, "files": []}
     # skipped methods are listed in meta.json and tables.md; results.json holds measured ones
     files = [out / "results.json", out / "records.json", out / "meta.json", out / "tables.md"]
     (out / "results.json").write_text(json.dumps(_jsonable(results), indent=2))

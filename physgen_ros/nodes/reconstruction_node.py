@@ -36,6 +36,7 @@ per input (measured: 101 % CPU, 0.7 Hz, joint_states 0.8 s stale; see docs/STATU
 
 from __future__ import annotations
 
+import functools
 import threading
 import time
 import traceback
@@ -121,7 +122,7 @@ class _PolledInputs(CallbackGroup):
         return False
 
     def beginning_execution(self, entity: Any) -> bool:
-        return self.can_execute(entity)
+        return False
 
     def ending_execution(self, entity: Any) -> None:
         pass
@@ -224,23 +225,17 @@ class ReconstructionNode(LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     def on_activate(self, state: State) -> TransitionCallbackReturn:
-        # every input is taken serialised and decoded only when a request uses it (Deferred)
-        def deferred(on: Any, msg_type: Any) -> Any:
-            return lambda raw: on(Deferred(raw, msg_type))
-
-        def image(key: str) -> Any:
-            return lambda msg: self._on_image(key, msg)
-
+        # key, type, topic; every input is taken serialised and decoded when a request uses it
         inputs = [
-            (Image, "camera/image", image("image")),
-            (CameraInfo, "camera/camera_info", image("camera_info")),
-            (Image, "masks/object", image("object_mask")),
-            (JointState, "joint_states", self._on_joints),
+            ("image", Image, "camera/image"),
+            ("camera_info", CameraInfo, "camera/camera_info"),
+            ("object_mask", Image, "masks/object"),
+            ("joint_states", JointState, "joint_states"),
         ]
         if self.p["use_hand_mask"]:
-            inputs.append((Image, "masks/hand", image("hand_mask")))
+            inputs.append(("hand_mask", Image, "masks/hand"))
         if self.p["use_tactile"]:
-            inputs.append((PointCloud2, "tactile", self._on_tactile))
+            inputs.append(("tactile", PointCloud2, "tactile"))
         g = self._group
         poll_rate = float(self.p["input_poll_rate"])
         if not poll_rate > 0:
@@ -249,8 +244,8 @@ class ReconstructionNode(LifecycleNode):
             )
             return TransitionCallbackReturn.FAILURE
         try:
-            for msg_type, topic, on_message in inputs:
-                callback = deferred(on_message, msg_type)
+            for key, msg_type, topic in inputs:
+                callback = functools.partial(self._on_input, key, msg_type)
                 sub = self.create_subscription(
                     msg_type,
                     topic,
@@ -327,26 +322,13 @@ class ReconstructionNode(LifecycleNode):
         self.get_logger().warning(message, throttle_duration_sec=5.0)
         return message
 
-    def _on_image(self, key: str, msg: Any) -> None:
+    def _on_input(self, key: str, msg_type: Any, raw: bytes) -> None:
+        """Buffer one serialised message of input ``key``; one that cannot be is counted."""
         self._count(key)
         try:
-            self.builder.add_image(key, msg)
+            self.builder.add(key, Deferred(raw, msg_type))
         except ValueError as exc:
-            self._fail("malformed_" + key, f"{key}: {exc}")
-
-    def _on_joints(self, msg: Any) -> None:
-        self._count("joint_states")
-        try:
-            self.builder.add_joint_state(msg)
-        except ValueError as exc:
-            self._fail("malformed_joint_states", f"joint_states: {exc}")
-
-    def _on_tactile(self, msg: Any) -> None:
-        self._count("tactile")
-        try:
-            self.builder.add_tactile(msg)
-        except ValueError as exc:
-            self._fail("malformed_tactile", f"tactile: {exc}")
+            self._fail(f"malformed_{key}", f"{key}: {exc}")
 
     # -------------------------------------------------------- reconstruction
     def _run(self) -> tuple[bool, str]:
