@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 import torch
 import torch.nn.functional as F
+from safetensors.torch import load_file
 from tqdm import tqdm
 
 from physgen_ros.data.storage import (
@@ -63,8 +64,25 @@ def metadata_digest(meta: dict) -> str:
     return hashlib.sha1(json.dumps(meta, sort_keys=True).encode()).hexdigest()[:16]
 
 
+def encoder_sha256(vae_checkpoint: str | Path) -> str:
+    """sha256 over the encoder's tensors (names, dtypes, shapes, bytes) of a VAE checkpoint.
+
+    Latents are the encoder's posterior means, so they stay valid for any VAE with the same
+    encoder: a decoder-only stage (``train_parts=decoder``) changes the weights file but not
+    this digest.
+    """
+    tensors = load_file(str(Path(vae_checkpoint) / "model.safetensors"))
+    digest = hashlib.sha256()
+    for name in sorted(n for n in tensors if n.startswith("encoder.")):
+        t = tensors[name].contiguous()
+        digest.update(f"{name}|{t.dtype}|{tuple(t.shape)}|".encode())
+        digest.update(t.view(torch.uint8).numpy().tobytes() if t.numel() else b"")
+    return digest.hexdigest()
+
+
 def vae_fingerprint(vae_checkpoint: str | Path) -> dict[str, Any]:
-    """The VAE identity recorded with latents: resolved path, weights sha256, model config."""
+    """The VAE identity recorded with latents: resolved path, weights sha256, the encoder's
+    sha256 (:func:`encoder_sha256`), model config."""
     info = read_checkpoint_config(vae_checkpoint)
     if info["kind"] != "structure_vae":
         raise ValueError(f"{vae_checkpoint} holds a {info['kind']!r} model, not a structure_vae")
@@ -74,8 +92,31 @@ def vae_fingerprint(vae_checkpoint: str | Path) -> dict[str, Any]:
     return {
         "checkpoint": str(Path(vae_checkpoint).resolve()),
         "sha256": sha,
+        "encoder_sha256": encoder_sha256(vae_checkpoint),
         "model_config": info["model_config"],
     }
+
+
+def same_encoder(recorded: dict[str, Any], vae: dict[str, Any]) -> bool:
+    """Whether latents recorded with fingerprint ``recorded`` fit the VAE ``vae``.
+
+    Compares the encoders' digests. A record written before the digest existed (session 3
+    and earlier) is matched by its full weights sha256, or, when the checkpoint it names
+    still holds those weights, by that checkpoint's encoder digest.
+    """
+    if recorded.get("sha256") == vae["sha256"]:
+        return True
+    enc = recorded.get("encoder_sha256")
+    if enc is None:
+        path = recorded.get("checkpoint")
+        try:
+            if path and read_checkpoint_config(path).get("weights", {}).get("sha256") == (
+                recorded.get("sha256")
+            ):
+                enc = encoder_sha256(path)
+        except (FileNotFoundError, ValueError):
+            return False
+    return enc is not None and enc == vae.get("encoder_sha256")
 
 
 def _header(source: Path, vae: dict[str, Any]) -> dict[str, Any]:
@@ -113,7 +154,7 @@ def read_latents_header(root: str | Path) -> dict[str, Any]:
 
 def _check_header(root: Path, header: dict[str, Any], vae: dict[str, Any]) -> None:
     old = header["vae"]
-    if old.get("sha256") != vae["sha256"]:
+    if not same_encoder(old, vae):
         raise ValueError(
             _stale_message(
                 root,

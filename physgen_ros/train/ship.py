@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from physgen_ros.models.checkpoint import load_checkpoint
-from physgen_ros.train.latents import vae_fingerprint
+from physgen_ros.train.latents import same_encoder, vae_fingerprint
 
 STAGE_A_FILE = "stage_a.json"
 
@@ -58,17 +58,18 @@ def assemble_stage_a(
     flow, _ = load_checkpoint(flow_dir, expected_kind="flow_transformer")
     if flow.cfg.latent_resolution != vae.cfg.resolution // 4:
         raise ValueError(f"{flow_dir} does not fit {vae_dir} (latent resolutions)")
-    vae_sha = vae_fingerprint(vae_dir)["sha256"]  # recorded by save_checkpoint
+    vae_id = vae_fingerprint(vae_dir)  # weights sha256 recorded by save_checkpoint
+    vae_sha = vae_id["sha256"]
     exp_path = flow_dir.parent / "experiment.json"
     if exp_path.is_file():
         trained_on = json.loads(exp_path.read_text()).get("vae")
-        if trained_on is not None:
-            trained_sha = vae_fingerprint(trained_on)["sha256"]
-            if trained_sha != vae_sha:
-                raise ValueError(
-                    f"{flow_dir} was trained on the latents of {trained_on}, whose weights "
-                    f"differ from {vae_dir}"
-                )
+        # The flow model lives in the encoder's latent space: a VAE whose decoder alone was
+        # trained further (train_parts=decoder) fits it; any other encoder does not.
+        if trained_on is not None and not same_encoder(vae_fingerprint(trained_on), vae_id):
+            raise ValueError(
+                f"{flow_dir} was trained on the latents of {trained_on}, whose encoder "
+                f"differs from {vae_dir}'s"
+            )
     if out.exists():
         shutil.rmtree(out)
     out.mkdir(parents=True)
@@ -79,6 +80,7 @@ def assemble_stage_a(
         **(inference or {}),
         "trained": {"vae": _run_summary(vae_dir), "flow": _run_summary(flow_dir)},
         "vae_sha256": vae_sha,
+        "vae_encoder_sha256": vae_id["encoder_sha256"],
     }
     (out / STAGE_A_FILE).write_text(json.dumps(meta, indent=2))
     return meta

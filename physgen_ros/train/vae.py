@@ -33,6 +33,7 @@ from torch import nn
 from torch.utils.data import DataLoader, Dataset, Subset
 
 from physgen_ros.data.storage import ShardedDataset, shard_paths
+from physgen_ros.models.checkpoint import load_checkpoint
 from physgen_ros.models.precision import autocast, check_precision
 from physgen_ros.models.vae import VAE_PRESETS, StructureVAE, VAEConfig
 from physgen_ros.models.vae_loss import VAELossConfig, vae_loss
@@ -92,12 +93,27 @@ class VAETrainConfig:
     schedule: ScheduleConfig = field(default_factory=ScheduleConfig)
     model: VAEModelSpec = field(default_factory=VAEModelSpec)
     loss: VAELossConfig = field(default_factory=VAELossConfig)
+    # A VAE checkpoint folder whose weights a fresh run starts from (a resumed run reads its
+    # own state instead); its model config must equal this one.
+    init_from: str | None = None
+    # ``all``, or ``decoder``: the encoder is frozen and the decoder learns to decode the
+    # posterior *mean*, the latent the flow model is trained on and generates. The latent
+    # space (and so every latent folder and flow model made with ``init_from``) is unchanged;
+    # the same stage as Stable Diffusion's fine-tuned "ft-MSE" decoder. Added in session 4
+    # after finding that the jointly trained `small` VAE kept posterior σ ≈ 0.95 against
+    # latent means of std 0.1–0.6: its decoder learnt to expect that noise and decoded the
+    # noiseless mean 0.3 voxel fat (docs/training.md, "Decoder stage").
+    train_parts: str = "all"
 
     def __post_init__(self) -> None:
         check_device(self.device)
         check_precision(self.precision)
         if not self.sdf_keys:
             raise ValueError("sdf_keys must name at least one SDF array")
+        if self.train_parts not in ("all", "decoder"):
+            raise ValueError(f"train_parts must be 'all' or 'decoder', got {self.train_parts!r}")
+        if self.train_parts == "decoder" and not self.init_from:
+            raise ValueError("train_parts=decoder needs init_from: a trained VAE's encoder")
 
 
 def load_vae_config(path: str | Path | None, overrides: Sequence[str] = ()) -> VAETrainConfig:
@@ -200,17 +216,28 @@ class VAEObjective(nn.Module):
     """Eq. (total_geom_vae) on a batch of SDFs; eval mode decodes the posterior mean and
     adds the occupancy IoU to the terms."""
 
-    def __init__(self, vae: StructureVAE, loss: VAELossConfig, precision: str = "fp32") -> None:
+    def __init__(
+        self,
+        vae: StructureVAE,
+        loss: VAELossConfig,
+        precision: str = "fp32",
+        freeze_encoder: bool = False,
+    ) -> None:
         super().__init__()
         self.vae = vae
         self.loss_cfg = loss
         self.precision = check_precision(precision)
+        self.freeze_encoder = bool(freeze_encoder)
 
     def forward(
         self, sdf: torch.Tensor, generator: torch.Generator | None = None
     ) -> tuple[torch.Tensor, dict[str, float]]:
         with autocast(self.precision, sdf.device):  # the model only; losses in float32
-            z, mean, logvar = self.vae.encode(sdf, sample=self.training, generator=generator)
+            if self.freeze_encoder:  # decoder stage: decode the posterior mean, no encoder grads
+                with torch.no_grad():
+                    z, mean, logvar = self.vae.encode(sdf, sample=False)
+            else:
+                z, mean, logvar = self.vae.encode(sdf, sample=self.training, generator=generator)
             recon = self.vae.decode(z)  # (N, 1, R, R, R)
         recon, mean, logvar = recon.float(), mean.float(), logvar.float()
         total, terms = vae_loss(recon, sdf, mean, logvar, self.loss_cfg)
@@ -249,6 +276,10 @@ def train_vae(cfg: VAETrainConfig, dist_info: DistInfo) -> tuple[FitResult, dict
     # 2. Model from the preset and its overrides.
     model_cfg = cfg.model.build()
     model = StructureVAE(model_cfg)
+    if cfg.init_from:
+        _load_init(model, cfg.init_from)
+    if cfg.train_parts == "decoder":
+        model.encoder.requires_grad_(False)  # the trainer optimises only what needs grad
     # 3. Examples: object and hand SDFs, float32, at the model's resolution.
     if not cfg.data.train:
         raise ValueError("data.train: give at least one dataset folder")
@@ -260,7 +291,7 @@ def train_vae(cfg: VAETrainConfig, dist_info: DistInfo) -> tuple[FitResult, dict
     result = fit(
         cfg,
         model,
-        lambda m: VAEObjective(m, cfg.loss, cfg.precision),
+        lambda m: VAEObjective(m, cfg.loss, cfg.precision, cfg.train_parts == "decoder"),
         train_set,
         val_set,
         dist_info,
@@ -270,6 +301,17 @@ def train_vae(cfg: VAETrainConfig, dist_info: DistInfo) -> tuple[FitResult, dict
         "val_examples": min(cfg.data.val_examples, len(val_set)) if val_set is not None else 0,
     }
     return result, info
+
+
+def _load_init(model: StructureVAE, folder: str) -> None:
+    """Copy the weights of the VAE checkpoint ``folder`` into ``model`` (same config)."""
+    init, info = load_checkpoint(folder, expected_kind="structure_vae")
+    if init.cfg != model.cfg:
+        raise ValueError(
+            f"init_from {folder}: its model config {info['model_config']} differs from this "
+            f"run's {dataclasses.asdict(model.cfg)}"
+        )
+    model.load_state_dict(init.state_dict())
 
 
 def main(cfg: VAETrainConfig) -> dict:

@@ -25,6 +25,7 @@ from physgen_ros.train.latents import (
     check_latents,
     encode_latents,
     read_latents_header,
+    same_encoder,
     vae_fingerprint,
 )
 
@@ -62,8 +63,9 @@ def _write_dataset(root, shapes, kind, n, seed, per_shard=2):
 
 def _tiny_vae(seed, out_bias=None):
     torch.manual_seed(seed)
-    vae = StructureVAE(VAEConfig(resolution=16, channels=(2, 4, 4), blocks=(0, 0, 1),
-                                 middle_blocks=0))
+    vae = StructureVAE(
+        VAEConfig(resolution=16, channels=(2, 4, 4), blocks=(0, 0, 1), middle_blocks=0)
+    )
     if out_bias is not None:  # decoder output ≡ out_bias everywhere
         with torch.no_grad():
             vae.decoder.out.weight.zero_()
@@ -127,8 +129,9 @@ def _batch(ds, idx):
 
 def test_latents_are_posterior_means_and_resume(world):
     vae, _ = load_checkpoint(world["vae"], expected_kind="structure_vae")
-    lat = check_latents(world["base"] / "grasp_lat", ShardedDataset(world["grasp"]),
-                        vae_fingerprint(world["vae"]))
+    lat = check_latents(
+        world["base"] / "grasp_lat", ShardedDataset(world["grasp"]), vae_fingerprint(world["vae"])
+    )
     arrays, _ = lat[1]
     assert set(arrays) == {"object_latent", "hand_latent"}
     assert arrays["object_latent"].dtype == np.float16
@@ -137,8 +140,9 @@ def test_latents_are_posterior_means_and_resume(world):
     with torch.no_grad():
         want = vae.encode(x, sample=False)[1][0].numpy()
     assert arrays["object_latent"].shape == (8, 4, 4, 4)
-    np.testing.assert_allclose(arrays["object_latent"].astype(np.float32), want, rtol=2e-3,
-                               atol=2e-3)
+    np.testing.assert_allclose(
+        arrays["object_latent"].astype(np.float32), want, rtol=2e-3, atol=2e-3
+    )
     header = read_latents_header(world["base"] / "grasp_lat")
     assert header["vae"]["sha256"] == vae_fingerprint(world["vae"])["sha256"]
     stats = json.loads((world["base"] / "grasp_lat" / "latent_stats.json").read_text())
@@ -146,8 +150,9 @@ def test_latents_are_posterior_means_and_resume(world):
     # pretrain samples have no hand latent
     assert set(ShardedDataset(world["base"] / "pre_lat")[0][0]) == {"object_latent"}
     # rerun: everything is skipped
-    again = encode_latents(world["grasp"], world["base"] / "grasp_lat", world["vae"],
-                           progress=False)
+    again = encode_latents(
+        world["grasp"], world["base"] / "grasp_lat", world["vae"], progress=False
+    )
     assert again["encoded_shards"] == 0 and again["skipped_shards"] == 2
 
 
@@ -156,8 +161,14 @@ def test_stale_or_incomplete_latents_are_refused(world, tmp_path):
     with pytest.raises(ValueError, match="stale latents"):
         encode_latents(world["grasp"], world["base"] / "grasp_lat", other, progress=False)
     with pytest.raises(ValueError, match="stale latents"):
-        FlowExamples([world["grasp"]], [world["base"] / "grasp_lat"], vae_fingerprint(other),
-                     "finetune", 16, 32)
+        FlowExamples(
+            [world["grasp"]],
+            [world["base"] / "grasp_lat"],
+            vae_fingerprint(other),
+            "finetune",
+            16,
+            32,
+        )
     # an interrupted encode: one shard missing → refused, then finished by a rerun
     lat = tmp_path / "lat"
     encode_latents(world["grasp"], lat, world["vae"], progress=False)
@@ -170,6 +181,30 @@ def test_stale_or_incomplete_latents_are_refused(world, tmp_path):
     assert len(FlowExamples([world["grasp"]], [lat], vae_id, "finetune", 16, 32)) == 4
     with pytest.raises(FileNotFoundError, match="encode them first"):
         FlowExamples([world["grasp"]], [tmp_path / "none"], vae_id, "finetune", 16, 32)
+
+
+def test_latents_stay_valid_for_a_vae_with_the_same_encoder(world, tmp_path):
+    # A decoder-only stage changes the weights file, not the encoder: the latents still fit.
+    vae, _ = load_checkpoint(world["vae"], expected_kind="structure_vae")
+    with torch.no_grad():
+        vae.decoder.out.bias.add_(0.01)
+    new = save_checkpoint(tmp_path / "vae_dec", vae)
+    old_id, new_id = vae_fingerprint(world["vae"]), vae_fingerprint(new)
+    assert old_id["sha256"] != new_id["sha256"]
+    assert old_id["encoder_sha256"] == new_id["encoder_sha256"]
+    lat = world["base"] / "grasp_lat"
+    assert len(FlowExamples([world["grasp"]], [lat], new_id, "finetune", 16, 32)) == 4
+    # A header written before the encoder digest existed is matched through its checkpoint.
+    header = read_latents_header(lat)
+    legacy = {k: v for k, v in header["vae"].items() if k != "encoder_sha256"}
+    assert same_encoder(legacy, new_id)
+    assert not same_encoder({**legacy, "checkpoint": str(tmp_path / "gone")}, new_id)
+    # Any change to the encoder makes them stale.
+    with torch.no_grad():
+        next(vae.encoder.parameters()).add_(0.01)
+    changed = save_checkpoint(tmp_path / "vae_enc", vae)
+    with pytest.raises(ValueError, match="stale latents"):
+        FlowExamples([world["grasp"]], [lat], vae_fingerprint(changed), "finetune", 16, 32)
 
 
 # ---------------------------------------------------------------------------- examples
@@ -204,8 +239,14 @@ def _objective(world, tmp_path, vae, *overrides, stage="finetune"):
     cfg = _cfg(world, tmp_path, stage, *overrides)
     torch.manual_seed(0)
     model = build_flow_model(cfg, vae)
-    ds = FlowExamples(cfg.data.train, cfg.data.train_latents, vae_fingerprint(world["vae"]),
-                      cfg.stage, 16, model.cfg.image.canvas)
+    ds = FlowExamples(
+        cfg.data.train,
+        cfg.data.train_latents,
+        vae_fingerprint(world["vae"]),
+        cfg.stage,
+        16,
+        model.cfg.image.canvas,
+    )
     return FlowObjective(model, vae, cfg.loss, cfg.physics), _batch(ds, [0, 1, 2, 3])
 
 
@@ -239,8 +280,14 @@ def test_physics_gradients_reach_the_flow_model_not_the_vae(world, tmp_path):
     vae = _tiny_vae(0)
     grads = {}
     for physics in (True, False):
-        obj, batch = _objective(world, tmp_path, vae, f"loss.physics={str(physics).lower()}",
-                                "loss.lambda_c=100", "loss.p_uncond=0")
+        obj, batch = _objective(
+            world,
+            tmp_path,
+            vae,
+            f"loss.physics={str(physics).lower()}",
+            "loss.lambda_c=100",
+            "loss.p_uncond=0",
+        )
         loss, _ = _run(obj, batch)
         loss.backward()
         grads[physics] = obj.model.out_layer.weight.grad.clone()
@@ -295,8 +342,14 @@ def test_pretrain_then_finetune_write_loadable_checkpoints(world, tmp_path):
     assert [r["lambda_ni"] for r in rows if r["split"] == "train"] == [0.25, 0.5, 0.75, 1.0]
 
     # an init_from of another size is refused with a clear message
-    bad = _cfg(world, tmp_path, "finetune", f"init_from={pre['checkpoint']}", "model.width=64",
-               "model.heads=2")
+    bad = _cfg(
+        world,
+        tmp_path,
+        "finetune",
+        f"init_from={pre['checkpoint']}",
+        "model.width=64",
+        "model.heads=2",
+    )
     with pytest.raises(ValueError, match="differs from this one"):
         build_flow_model(bad, load_checkpoint(world["vae"])[0])
 

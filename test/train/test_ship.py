@@ -50,3 +50,27 @@ def test_ship_refuses_a_flow_trained_on_another_vae(runs, capsys):
     assert main(argv) == 2
     assert "trained on the latents" in capsys.readouterr().err
     assert not (tmp / "x").exists()
+
+
+def test_ship_takes_a_vae_whose_decoder_alone_changed(runs, capsys):
+    tmp, vae_dir, flow_dir = runs
+    from physgen_ros.models.checkpoint import load_checkpoint
+
+    vae, _ = load_checkpoint(vae_dir, expected_kind="structure_vae")
+    with torch.no_grad():
+        next(vae.decoder.parameters()).add_(0.01)
+    decoder_stage = save_checkpoint(tmp / "vae_dec" / "model", vae)
+    out = tmp / "stage_a"
+    argv = [
+        "train",
+        "ship",
+        "--vae",
+        str(decoder_stage),
+        "--flow",
+        str(flow_dir),
+        "--out",
+        str(out),
+    ]
+    assert main(argv) == 0
+    meta = json.loads((out / "stage_a.json").read_text())
+    assert meta["vae_encoder_sha256"] and Reconstructor.from_checkpoint(out) is not None

@@ -68,3 +68,45 @@ def test_vae_occupancy_iou_is_the_mean_of_posterior_mean_reconstructions(dataset
         want = occupancy_iou(vae.decode(vae.encode(x, sample=False)[0]), x).mean()
     assert got == pytest.approx(float(want)) and 0.0 <= got <= 1.0
     assert vae.training  # the mode is restored
+
+
+def test_decoder_stage_keeps_the_encoder_bit_exact(make_cfg, tmp_path):
+    from physgen_ros.models.checkpoint import load_checkpoint
+    from physgen_ros.train.vae import main
+
+    first = main(make_cfg("schedule.steps=2", out=tmp_path / "joint"))
+    cfg = make_cfg(
+        "schedule.steps=3",
+        f"init_from={first['checkpoint']}",
+        "train_parts=decoder",
+        out=tmp_path / "decoder",
+    )
+    second = main(cfg)
+    a, _ = load_checkpoint(first["checkpoint"], expected_kind="structure_vae")
+    b, _ = load_checkpoint(second["checkpoint"], expected_kind="structure_vae")
+    for name, tensor in a.encoder.state_dict().items():
+        assert torch.equal(tensor, b.encoder.state_dict()[name]), name  # EMA of a constant
+    moved = [
+        n
+        for n, t in a.decoder.state_dict().items()
+        if not torch.equal(t, b.decoder.state_dict()[n])
+    ]
+    assert moved  # the decoder trained
+
+
+def test_decoder_stage_needs_a_matching_init(make_cfg, tmp_path):
+    from physgen_ros.train.vae import main
+
+    with pytest.raises(ValueError, match="needs init_from"):
+        make_cfg("train_parts=decoder")
+    with pytest.raises(ValueError, match="train_parts must be"):
+        make_cfg("train_parts=encoder")
+    first = main(make_cfg("schedule.steps=1", out=tmp_path / "joint"))
+    with pytest.raises(ValueError, match="differs from this run"):
+        main(
+            make_cfg(
+                "model.latent_channels=4",
+                f"init_from={first['checkpoint']}",
+                out=tmp_path / "other",
+            )
+        )

@@ -1,0 +1,116 @@
+"""``physgen train vae-iou``: the Structure-VAE's occupancy IoU on named SDF sets.
+
+The issue's figure for the VAE is the occupancy IoU (``sdf < 0``) of posterior-mean
+reconstructions of held-out objects (target ≥ 0.90). This module makes that figure one
+command instead of a notebook cell, so every number in ``docs/training.md`` can be rerun:
+
+    physgen train vae-iou --vae runs/vae_small/model \
+        --set datasets/pretrain_test:object_sdf --set datasets/grasp_test:object_sdf \
+        --set datasets/grasp_test:hand_sdf --n 80 --out runs/vae_small_heldout_iou.json
+
+Choices, written down:
+- the ``n`` examples are spread evenly over the set (``linspace`` over its indices), not the
+  first ``n``: a grasp folder stores 24 views of one grasp next to each other, so its first
+  80 examples are three objects;
+- each set is scored in float32 and, because the shipped pipeline decodes under bfloat16
+  autocast, in bf16 too;
+- besides the mean, the report gives the 10th percentile and the median, since a mean over
+  thin and bulky objects hides where the model fails.
+- Pointing it at a *training* folder gives the generalisation gap (train vs held-out IoU),
+  which is how session 3 found that more steps alone do not reach the target.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch.utils.data import DataLoader, Subset
+
+from physgen_ros.models.checkpoint import load_checkpoint
+from physgen_ros.models.precision import autocast
+from physgen_ros.models.vae import StructureVAE
+from physgen_ros.train.vae import SDFExamples, occupancy_iou
+
+
+def parse_set(spec: str) -> tuple[str, str]:
+    """``folder:key`` → ``(folder, key)``; ``key`` defaults to ``object_sdf``."""
+    folder, sep, key = spec.rpartition(":")
+    if not sep:
+        folder, key = spec, "object_sdf"
+    if not folder or not key:
+        raise ValueError(f"--set {spec!r}: expected FOLDER:KEY, e.g. datasets/grasp_test:hand_sdf")
+    return folder, key
+
+
+def spread_indices(total: int, n: int) -> list[int]:
+    """``min(n, total)`` distinct indices spread evenly over ``range(total)``, first and last
+    included."""
+    if total < 1:
+        raise ValueError("the set holds no examples")
+    n = max(1, min(int(n), total))
+    return sorted({int(round(x)) for x in np.linspace(0, total - 1, n)})
+
+
+@torch.no_grad()
+def per_example_iou(
+    vae: StructureVAE,
+    dataset: SDFExamples,
+    indices: Sequence[int],
+    precision: str = "fp32",
+    batch_size: int = 4,
+) -> np.ndarray:
+    """Occupancy IoU of the posterior-mean reconstruction of each example in ``indices``."""
+    vae.eval()
+    device = next(vae.parameters()).device
+    scores = []
+    for sdf in DataLoader(Subset(dataset, list(indices)), batch_size=batch_size, shuffle=False):
+        sdf = sdf.to(device)
+        with autocast(precision, device):
+            z, _, _ = vae.encode(sdf, sample=False)
+            recon = vae.decode(z)
+        scores.append(occupancy_iou(recon.float(), sdf).cpu().numpy())
+    return np.concatenate(scores)
+
+
+def _summary(iou: np.ndarray) -> dict[str, float]:
+    return {
+        "mean": round(float(iou.mean()), 4),
+        "p10": round(float(np.percentile(iou, 10)), 4),
+        "median": round(float(np.median(iou)), 4),
+    }
+
+
+def vae_iou_report(
+    vae_folder: str | Path,
+    sets: Sequence[str],
+    n: int = 80,
+    precisions: Sequence[str] = ("fp32", "bf16"),
+) -> dict:
+    """The IoU summary of the VAE checkpoint ``vae_folder`` on each ``folder:key`` set."""
+    vae, info = load_checkpoint(vae_folder, expected_kind="structure_vae")
+    resolution = int(info["model_config"]["resolution"])
+    report: dict = {"vae": str(vae_folder), "n_requested": int(n), "sets": {}}
+    for spec in sets:
+        folder, key = parse_set(spec)
+        dataset = SDFExamples([folder], [key], resolution)
+        idx = spread_indices(len(dataset), n)
+        entry: dict = {"n": len(idx), "of": len(dataset)}
+        for p in precisions:
+            entry[p] = _summary(per_example_iou(vae, dataset, idx, p))
+        report["sets"][f"{folder}:{key}"] = entry
+    return report
+
+
+def main(vae_folder: str, sets: Sequence[str], n: int, out: str | None) -> dict:
+    """CLI body: compute, optionally write ``out`` (JSON), return the report."""
+    if not sets:
+        raise ValueError("physgen train vae-iou needs at least one --set FOLDER:KEY")
+    report = vae_iou_report(vae_folder, sets, n)
+    if out:
+        Path(out).parent.mkdir(parents=True, exist_ok=True)
+        Path(out).write_text(json.dumps(report, indent=1) + "\n")
+    return report
