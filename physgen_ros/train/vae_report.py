@@ -52,7 +52,7 @@ def spread_indices(total: int, n: int) -> list[int]:
     if total < 1:
         raise ValueError("the set holds no examples")
     n = max(1, min(int(n), total))
-    return sorted({int(round(x)) for x in np.linspace(0, total - 1, n)})
+    return sorted(set(np.rint(np.linspace(0, total - 1, n)).astype(int).tolist()))
 
 
 @torch.no_grad()
