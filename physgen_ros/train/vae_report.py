@@ -15,7 +15,9 @@ Choices, written down:
 - each set is scored in float32 and, because the shipped pipeline decodes under bfloat16
   autocast, in bf16 too;
 - besides the mean, the report gives the 10th percentile and the median, since a mean over
-  thin and bulky objects hides where the model fails.
+  thin and bulky objects hides where the model fails, and the pooled IoU (Σ∩ / Σ∪ over the
+  set), which weights objects by size: a 5-voxel-wide object loses half its IoU to a
+  one-voxel boundary error, so the per-object mean is dominated by the smallest objects.
 - Pointing it at a *training* folder gives the generalisation gap (train vs held-out IoU),
   which is how session 3 found that more steps alone do not reach the target.
 """
@@ -33,7 +35,7 @@ from torch.utils.data import DataLoader, Subset
 from physgen_ros.models.checkpoint import load_checkpoint
 from physgen_ros.models.precision import autocast
 from physgen_ros.models.vae import StructureVAE
-from physgen_ros.train.vae import SDFExamples, occupancy_iou
+from physgen_ros.train.vae import SDFExamples
 
 
 def parse_set(spec: str) -> tuple[str, str]:
@@ -63,24 +65,38 @@ def per_example_iou(
     precision: str = "fp32",
     batch_size: int = 4,
 ) -> np.ndarray:
-    """Occupancy IoU of the posterior-mean reconstruction of each example in ``indices``."""
+    """Occupancy IoU of the posterior-mean reconstruction of each example in ``indices``
+    (two empty occupancies count as a perfect match, as in :func:`occupancy_iou`)."""
+    return np.array(
+        [i / u if u else 1.0 for i, u in _overlaps(vae, dataset, indices, precision, batch_size)]
+    )
+
+
+def _overlaps(
+    vae: StructureVAE, dataset: SDFExamples, indices: Sequence[int], precision: str, batch_size: int
+) -> list[tuple[int, int]]:
+    """(|∩|, |∪|) of the occupancies of each reconstruction and its target."""
     vae.eval()
     device = next(vae.parameters()).device
-    scores = []
+    out: list[tuple[int, int]] = []
     for sdf in DataLoader(Subset(dataset, list(indices)), batch_size=batch_size, shuffle=False):
         sdf = sdf.to(device)
         with autocast(precision, device):
             z, _, _ = vae.encode(sdf, sample=False)
             recon = vae.decode(z)
-        scores.append(occupancy_iou(recon.float(), sdf).cpu().numpy())
-    return np.concatenate(scores)
+        a, b = (recon.float() < 0).flatten(1), (sdf < 0).flatten(1)
+        out += list(zip((a & b).sum(1).tolist(), (a | b).sum(1).tolist(), strict=True))
+    return out
 
 
-def _summary(iou: np.ndarray) -> dict[str, float]:
+def _summary(overlaps: list[tuple[int, int]]) -> dict[str, float]:
+    iou = np.array([i / u if u else 1.0 for i, u in overlaps])
+    inter, union = (sum(x) for x in zip(*overlaps, strict=True))
     return {
         "mean": round(float(iou.mean()), 4),
         "p10": round(float(np.percentile(iou, 10)), 4),
         "median": round(float(np.median(iou)), 4),
+        "pooled": round(inter / union, 4) if union else 1.0,
     }
 
 
@@ -100,7 +116,7 @@ def vae_iou_report(
         idx = spread_indices(len(dataset), n)
         entry: dict = {"n": len(idx), "of": len(dataset)}
         for p in precisions:
-            entry[p] = _summary(per_example_iou(vae, dataset, idx, p))
+            entry[p] = _summary(_overlaps(vae, dataset, idx, p, 4))
         report["sets"][f"{folder}:{key}"] = entry
     return report
 

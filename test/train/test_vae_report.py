@@ -63,6 +63,10 @@ def test_cli_report_matches_direct_reconstructions(datasets, tmp_path, capsys):
         want = occupancy_iou(vae.decode(vae.encode(x, sample=False)[0]), x).numpy()
     assert objects["fp32"]["mean"] == pytest.approx(float(want.mean()), abs=1e-4)
     assert objects["fp32"]["median"] == pytest.approx(float(np.median(want)), abs=1e-4)
+    with torch.no_grad():
+        r = vae.decode(vae.encode(x, sample=False)[0])
+    inter, union = ((r < 0) & (x < 0)).sum(), ((r < 0) | (x < 0)).sum()
+    assert objects["fp32"]["pooled"] == pytest.approx(float(inter / union), abs=1e-4)
     got_bf16 = per_example_iou(vae, ds, idx, "bf16")
     assert objects["bf16"]["mean"] == pytest.approx(float(got_bf16.mean()), abs=1e-4)
 
