@@ -57,7 +57,6 @@ def spread_indices(total: int, n: int) -> list[int]:
     return sorted(set(np.rint(np.linspace(0, total - 1, n)).astype(int).tolist()))
 
 
-@torch.no_grad()
 def per_example_iou(
     vae: StructureVAE,
     dataset: SDFExamples,
@@ -72,6 +71,7 @@ def per_example_iou(
     )
 
 
+@torch.no_grad()
 def _overlaps(
     vae: StructureVAE, dataset: SDFExamples, indices: Sequence[int], precision: str, batch_size: int
 ) -> list[tuple[int, int]]:
