@@ -22,6 +22,9 @@ def test_defaults_and_shipped_configs_load():
     small = load_vae_config(CONFIG_DIR / "train_vae_small.yaml")
     assert small.model.build() == vae_small() and small.optim.lr == 2e-4
     assert small.optim.betas == (0.9, 0.999) and small.schedule.decay == "cosine"
+    decoder = load_vae_config(CONFIG_DIR / "train_vae_small_decoder.yaml")
+    assert decoder.train_parts == "decoder" and decoder.init_from == "runs/vae_small/model"
+    assert decoder.model.build() == vae_small() and decoder.loss == small.loss
     tiny = load_vae_config(CONFIG_DIR / "train_vae_tiny.yaml")
     assert tiny.model.build() == dataclasses.replace(vae_tiny(), resolution=32)
 
