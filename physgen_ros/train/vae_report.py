@@ -18,6 +18,8 @@ Choices, written down:
   thin and bulky objects hides where the model fails, and the pooled IoU (Σ∩ / Σ∪ over the
   set), which weights objects by size: a 5-voxel-wide object loses half its IoU to a
   one-voxel boundary error, so the per-object mean is dominated by the smallest objects.
+- each set also gets :func:`posterior_diagnostics` (posterior σ and latent-mean std per
+  channel, and the decoded SDF's signed error near the surface);
 - Pointing it at a *training* folder gives the generalisation gap (train vs held-out IoU),
   which is how session 3 found that more steps alone do not reach the target.
 """
@@ -89,6 +91,39 @@ def _overlaps(
     return out
 
 
+@torch.no_grad()
+def posterior_diagnostics(
+    vae: StructureVAE, dataset: SDFExamples, indices: Sequence[int], batch_size: int = 4
+) -> dict[str, list[float] | float]:
+    """Per latent channel: the posterior σ (mean over entries) and the std of the posterior
+    means; and the signed SDF error of the posterior-mean reconstruction in the band
+    |S| < 2h, in voxels (negative: decoded too fat). Float32.
+
+    These are the numbers that showed session 4 what held the `small` VAE back: σ ≈ 0.95
+    against means of std 0.1–0.6, and a −0.32 voxel bias.
+    """
+    vae.eval()
+    device = next(vae.parameters()).device
+    sigma_sum, count, means, err_sum, band_count = None, 0, [], 0.0, 0
+    for sdf in DataLoader(Subset(dataset, list(indices)), batch_size=batch_size, shuffle=False):
+        sdf = sdf.to(device)
+        _, mean, logvar = vae.encode(sdf, sample=False)
+        recon = vae.decode(mean)
+        sigma = torch.exp(0.5 * logvar).sum(dim=(0, 2, 3, 4))
+        sigma_sum = sigma if sigma_sum is None else sigma_sum + sigma
+        count += logvar[:, 0].numel()
+        means.append(mean.transpose(0, 1).flatten(1))
+        h = 2.0 / sdf.shape[-1]
+        band = sdf.abs() < 2 * h
+        err_sum += float((recon - sdf)[band].sum()) / h
+        band_count += int(band.sum())
+    return {
+        "posterior_sigma": [round(float(x), 3) for x in sigma_sum / count],
+        "latent_mean_std": [round(float(x), 3) for x in torch.cat(means, dim=1).std(dim=1)],
+        "band_signed_error_voxels": round(err_sum / max(band_count, 1), 3),
+    }
+
+
 def _summary(overlaps: list[tuple[int, int]]) -> dict[str, float]:
     iou = np.array([i / u if u else 1.0 for i, u in overlaps])
     inter, union = (sum(x) for x in zip(*overlaps, strict=True))
@@ -117,6 +152,7 @@ def vae_iou_report(
         entry: dict = {"n": len(idx), "of": len(dataset)}
         for p in precisions:
             entry[p] = _summary(_overlaps(vae, dataset, idx, p, 4))
+        entry["posterior"] = posterior_diagnostics(vae, dataset, idx)
         report["sets"][f"{folder}:{key}"] = entry
     return report
 

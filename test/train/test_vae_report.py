@@ -10,7 +10,12 @@ from physgen_ros.cli import main as cli
 from physgen_ros.models.checkpoint import save_checkpoint
 from physgen_ros.models.vae import StructureVAE, VAEConfig
 from physgen_ros.train.vae import SDFExamples, occupancy_iou
-from physgen_ros.train.vae_report import parse_set, per_example_iou, spread_indices
+from physgen_ros.train.vae_report import (
+    parse_set,
+    per_example_iou,
+    posterior_diagnostics,
+    spread_indices,
+)
 
 
 def test_spread_indices_cover_the_set_evenly():
@@ -75,3 +80,23 @@ def test_cli_errors_are_clear(tmp_path, capsys):
     assert cli(["train", "vae-iou", "--set", "x:object_sdf"]) == 2
     assert "needs --vae" in capsys.readouterr().err
     assert cli(["train", "vae-iou", "--vae", str(tmp_path / "missing"), "--set", "x"]) == 2
+
+
+def test_posterior_diagnostics_closed_forms(datasets):
+    torch.manual_seed(0)
+    vae = StructureVAE(VAEConfig(resolution=16, channels=(2, 4, 4), blocks=(0, 0, 1)))
+    ds = SDFExamples([datasets[0]], ["object_sdf"], 16)
+    x = torch.stack([ds[i] for i in range(6)])
+    # batches of 4 + 2: the pooled figures must equal the figures over all six at once
+    diag = posterior_diagnostics(vae, ds, range(6), batch_size=4)
+    with torch.no_grad():
+        _, mean, logvar = vae.encode(x, sample=False)
+        recon = vae.decode(mean)
+    want_sigma = torch.exp(0.5 * logvar).mean(dim=(0, 2, 3, 4))
+    assert diag["posterior_sigma"] == pytest.approx(want_sigma.tolist(), abs=1e-3)
+    want_std = mean.transpose(0, 1).flatten(1).std(dim=1)
+    assert diag["latent_mean_std"] == pytest.approx(want_std.tolist(), abs=1e-3)
+    h = 2.0 / 16
+    band = x.abs() < 2 * h
+    want = float((recon - x)[band].mean() / h)
+    assert diag["band_signed_error_voxels"] == pytest.approx(want, abs=1e-3)
