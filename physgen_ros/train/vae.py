@@ -104,6 +104,10 @@ class VAETrainConfig:
     # latent means of std 0.1–0.6: its decoder learnt to expect that noise and decoded the
     # noiseless mean 0.3 voxel fat (docs/training.md, "Decoder stage").
     train_parts: str = "all"
+    # Decoder stage only: decode z = μ + s·σ·ε (s = this scale, σ the frozen posterior's)
+    # instead of the mean μ, so the decoder stays forgiving of latents off the posterior means
+    # (the flow model's). 0 decodes μ; 1 is the full posterior, as joint training does.
+    decoder_posterior_scale: float = 0.0
 
     def __post_init__(self) -> None:
         check_device(self.device)
@@ -114,6 +118,12 @@ class VAETrainConfig:
             raise ValueError(f"train_parts must be 'all' or 'decoder', got {self.train_parts!r}")
         if self.train_parts == "decoder" and not self.init_from:
             raise ValueError("train_parts=decoder needs init_from: a trained VAE's encoder")
+        if not 0.0 <= self.decoder_posterior_scale <= 1.0:
+            raise ValueError(
+                f"decoder_posterior_scale must be in [0, 1], got {self.decoder_posterior_scale}"
+            )
+        if self.decoder_posterior_scale and self.train_parts != "decoder":
+            raise ValueError("decoder_posterior_scale applies to train_parts=decoder only")
 
 
 def load_vae_config(path: str | Path | None, overrides: Sequence[str] = ()) -> VAETrainConfig:
@@ -222,12 +232,14 @@ class VAEObjective(nn.Module):
         loss: VAELossConfig,
         precision: str = "fp32",
         freeze_encoder: bool = False,
+        posterior_scale: float = 0.0,
     ) -> None:
         super().__init__()
         self.vae = vae
         self.loss_cfg = loss
         self.precision = check_precision(precision)
         self.freeze_encoder = bool(freeze_encoder)
+        self.posterior_scale = float(posterior_scale)
 
     def forward(
         self, sdf: torch.Tensor, generator: torch.Generator | None = None
@@ -236,6 +248,11 @@ class VAEObjective(nn.Module):
             if self.freeze_encoder:  # decoder stage: decode the posterior mean, no encoder grads
                 with torch.no_grad():
                     z, mean, logvar = self.vae.encode(sdf, sample=False)
+                    if self.training and self.posterior_scale > 0:
+                        eps = torch.randn(
+                            mean.shape, generator=generator, device=mean.device, dtype=mean.dtype
+                        )
+                        z = mean + self.posterior_scale * torch.exp(0.5 * logvar) * eps
             else:
                 z, mean, logvar = self.vae.encode(sdf, sample=self.training, generator=generator)
             recon = self.vae.decode(z)  # (N, 1, R, R, R)
@@ -291,7 +308,9 @@ def train_vae(cfg: VAETrainConfig, dist_info: DistInfo) -> tuple[FitResult, dict
     result = fit(
         cfg,
         model,
-        lambda m: VAEObjective(m, cfg.loss, cfg.precision, cfg.train_parts == "decoder"),
+        lambda m: VAEObjective(
+            m, cfg.loss, cfg.precision, cfg.train_parts == "decoder", cfg.decoder_posterior_scale
+        ),
         train_set,
         val_set,
         dist_info,

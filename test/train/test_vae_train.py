@@ -110,3 +110,28 @@ def test_decoder_stage_needs_a_matching_init(make_cfg, tmp_path):
                 out=tmp_path / "other",
             )
         )
+
+
+def test_decoder_stage_posterior_scale_decodes_a_scaled_posterior_sample(datasets):
+    from physgen_ros.models.vae_loss import VAELossConfig
+    from physgen_ros.train.vae import VAEObjective
+
+    torch.manual_seed(0)
+    vae = StructureVAE(VAEConfig(resolution=16, channels=(2, 4, 4), blocks=(0, 0, 1)))
+    x = torch.stack([SDFExamples([datasets[1]], KEYS, 16)[i] for i in range(2)])
+    loss = VAELossConfig()
+
+    def l1(scale, train, seed=0):
+        obj = VAEObjective(vae, loss, freeze_encoder=True, posterior_scale=scale).train(train)
+        return obj(x, generator=torch.Generator().manual_seed(seed))[1]["l1"]
+
+    assert l1(0.0, True) == l1(0.5, False)  # eval mode and scale 0 both decode the mean
+    assert l1(0.5, True) != l1(0.0, True)
+    assert l1(0.5, True, seed=1) == l1(0.5, True, seed=1)  # the step's generator draws ε
+
+
+def test_posterior_scale_config_rules(make_cfg):
+    with pytest.raises(ValueError, match="in \\[0, 1\\]"):
+        make_cfg("train_parts=decoder", "init_from=x", "decoder_posterior_scale=2")
+    with pytest.raises(ValueError, match="train_parts=decoder only"):
+        make_cfg("decoder_posterior_scale=0.5")
