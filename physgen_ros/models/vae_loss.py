@@ -95,11 +95,22 @@ def truncated_l1(pred: torch.Tensor, target: torch.Tensor, delta: float) -> torc
     return (pred.clamp(-delta, delta) - target.clamp(-delta, delta)).abs().mean()
 
 
+#: Floor on the predicted gradient's norm in the normal term's cosine (an exact SDF has 1).
+#: Without it the cosine's derivative grows as 1/‖∇Ŝ‖ where the prediction is flat: from
+#: random weights under the truncated objective the prediction is flat (clamped at ±δ) almost
+#: everywhere, the gradient norm reached 3–4·10⁴ and, clipped to 1, the normal term stayed
+#: at 1.0 for 100 steps (session 4); with the floor the norm is ~1 and it falls (0.86 at
+#: step 100). Only flat predictions see it: for ‖∇Ŝ‖ ≥ 0.1 this is the plain cosine.
+NORMAL_GRAD_FLOOR = 0.1
+
+
 def normal_loss(pred: torch.Tensor, target: torch.Tensor, band_voxels: float = 2.0) -> torch.Tensor:
-    """Eq. (normal_loss): mean of 1 − cos(∇Ŝ, ∇S) over interior voxels with |S| < band."""
+    """Eq. (normal_loss): mean of 1 − cos(∇Ŝ, ∇S) over interior voxels with |S| < band
+    (the predicted gradient's norm floored at :data:`NORMAL_GRAD_FLOOR` in the cosine)."""
     gp, gt = sdf_gradient(pred), sdf_gradient(target)
     band = interior(target).abs()[:, 0] < band_voxels * 2.0 / target.shape[-1]
-    cos = F.cosine_similarity(gp, gt, dim=1, eps=1e-8)
+    norms = gp.norm(dim=1).clamp(min=NORMAL_GRAD_FLOOR) * gt.norm(dim=1).clamp(min=1e-8)
+    cos = (gp * gt).sum(dim=1) / norms
     if not band.any():
         return pred.sum() * 0.0
     return (1.0 - cos)[band].mean()

@@ -85,8 +85,24 @@ def test_normal_term_closed_forms():
     s = sphere()
     assert normal_loss(s, s) == pytest.approx(0.0, abs=1e-6)
     assert normal_loss(-s, s) == pytest.approx(2.0, abs=1e-5)  # opposite normals
-    # scaling does not change directions
+    # scaling does not change directions (above the floor on the predicted gradient)
     assert normal_loss(3 * s, s) == pytest.approx(0.0, abs=1e-6)
+    assert normal_loss(0.2 * s, s) == pytest.approx(0.0, abs=1e-6)
+    # below it, a flat prediction's cosine is damped linearly: ‖∇Ŝ‖ / floor = 0.5 at 0.05·s
+    assert normal_loss(0.05 * s, s) == pytest.approx(0.5, abs=0.01)  # FD norms are ≈ 0.99
+
+
+def test_normal_term_gradient_is_bounded_on_a_flat_prediction():
+    # A flat prediction with tiny noise (what random weights under truncation give): the
+    # plain cosine's derivative grows as 1/‖∇Ŝ‖; the floored one stays bounded.
+    s = sphere()
+    torch.manual_seed(0)
+    flat = (1e-6 * torch.randn_like(s)).requires_grad_(True)
+    normal_loss(flat, s).backward()
+    band_voxels = int((s.abs() < 2 * 2.0 / R).sum())
+    # |∂/∂Ŝ| per voxel ≤ (stencil weight 0.5 / h) · (1 / floor) · 6 neighbours / band size
+    bound = 6 * 0.5 / (2.0 / R) / 0.1 / band_voxels
+    assert float(flat.grad.abs().max()) <= bound * 1.01
 
 
 def test_kl_closed_form():
