@@ -59,7 +59,6 @@ def assemble_stage_a(
     if flow.cfg.latent_resolution != vae.cfg.resolution // 4:
         raise ValueError(f"{flow_dir} does not fit {vae_dir} (latent resolutions)")
     vae_id = vae_fingerprint(vae_dir)  # weights sha256 recorded by save_checkpoint
-    vae_sha = vae_id["sha256"]
     exp_path = flow_dir.parent / "experiment.json"
     if exp_path.is_file():
         trained_on = json.loads(exp_path.read_text()).get("vae")
@@ -79,7 +78,7 @@ def assemble_stage_a(
         "hand": hand,
         **(inference or {}),
         "trained": {"vae": _run_summary(vae_dir), "flow": _run_summary(flow_dir)},
-        "vae_sha256": vae_sha,
+        "vae_sha256": vae_id["sha256"],
         "vae_encoder_sha256": vae_id["encoder_sha256"],
     }
     (out / STAGE_A_FILE).write_text(json.dumps(meta, indent=2))

@@ -211,14 +211,21 @@ class SDFExamples(Dataset):
 # ---------------------------------------------------------------------------- objective
 
 
+def occupancy_overlaps(
+    pred: torch.Tensor, target: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Per-example voxel counts (|∩|, |∪|) of the occupancies ``sdf < 0``; ``(N, 1, R, R, R)``
+    → two ``(N,)`` int64 tensors."""
+    a, b = (pred < 0).flatten(1), (target < 0).flatten(1)
+    return (a & b).sum(dim=1), (a | b).sum(dim=1)
+
+
 def occupancy_iou(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
     """Per-example IoU of the occupancies ``sdf < 0``; ``(N, 1, R, R, R)`` → ``(N,)``.
 
     Two empty occupancies count as a perfect match (IoU 1).
     """
-    a, b = (pred < 0).flatten(1), (target < 0).flatten(1)
-    inter = (a & b).sum(dim=1).double()
-    union = (a | b).sum(dim=1).double()
+    inter, union = (x.double() for x in occupancy_overlaps(pred, target))
     return torch.where(union > 0, inter / union.clamp(min=1), torch.ones_like(union))
 
 
@@ -245,14 +252,11 @@ class VAEObjective(nn.Module):
         self, sdf: torch.Tensor, generator: torch.Generator | None = None
     ) -> tuple[torch.Tensor, dict[str, float]]:
         with autocast(self.precision, sdf.device):  # the model only; losses in float32
-            if self.freeze_encoder:  # decoder stage: decode the posterior mean, no encoder grads
+            if self.freeze_encoder:  # decoder stage: no encoder grads; μ, or μ + s·σ·ε
                 with torch.no_grad():
-                    z, mean, logvar = self.vae.encode(sdf, sample=False)
-                    if self.training and self.posterior_scale > 0:
-                        eps = torch.randn(
-                            mean.shape, generator=generator, device=mean.device, dtype=mean.dtype
-                        )
-                        z = mean + self.posterior_scale * torch.exp(0.5 * logvar) * eps
+                    sample = self.training and self.posterior_scale > 0
+                    z, mean, logvar = self.vae.encode(sdf, sample=sample, generator=generator)
+                    z = mean + self.posterior_scale * (z - mean)
             else:
                 z, mean, logvar = self.vae.encode(sdf, sample=self.training, generator=generator)
             recon = self.vae.decode(z)  # (N, 1, R, R, R)

@@ -37,7 +37,7 @@ from torch.utils.data import DataLoader, Subset
 from physgen_ros.models.checkpoint import load_checkpoint
 from physgen_ros.models.precision import autocast
 from physgen_ros.models.vae import StructureVAE
-from physgen_ros.train.vae import SDFExamples
+from physgen_ros.train.vae import SDFExamples, occupancy_overlaps
 
 
 def parse_set(spec: str) -> tuple[str, str]:
@@ -59,6 +59,41 @@ def spread_indices(total: int, n: int) -> list[int]:
     return sorted(set(np.rint(np.linspace(0, total - 1, n)).astype(int).tolist()))
 
 
+def _batches(dataset: SDFExamples, indices: Sequence[int], batch_size: int) -> list[torch.Tensor]:
+    """The examples ``indices`` of ``dataset``, read (and decompressed) once, in batches."""
+    return list(DataLoader(Subset(dataset, list(indices)), batch_size=batch_size, shuffle=False))
+
+
+@torch.no_grad()
+def _reconstruct(
+    vae: StructureVAE, batches: Sequence[torch.Tensor], precision: str
+) -> list[tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]]:
+    """(SDF, posterior mean, logvar, posterior-mean reconstruction) per batch, float32."""
+    vae.eval()
+    device = next(vae.parameters()).device
+    out = []
+    for sdf in batches:
+        sdf = sdf.to(device)
+        with autocast(precision, device):
+            _, mean, logvar = vae.encode(sdf, sample=False)
+            recon = vae.decode(mean)
+        out.append((sdf, mean.float(), logvar.float(), recon.float()))
+    return out
+
+
+def _overlaps(passes: Sequence[tuple[torch.Tensor, ...]]) -> list[tuple[int, int]]:
+    """(|∩|, |∪|) of the occupancies of each reconstruction and its target."""
+    out: list[tuple[int, int]] = []
+    for sdf, _, _, recon in passes:
+        inter, union = occupancy_overlaps(recon, sdf)
+        out += list(zip(inter.tolist(), union.tolist(), strict=True))
+    return out
+
+
+def _ious(overlaps: list[tuple[int, int]]) -> np.ndarray:
+    return np.array([i / u if u else 1.0 for i, u in overlaps])
+
+
 def per_example_iou(
     vae: StructureVAE,
     dataset: SDFExamples,
@@ -68,30 +103,10 @@ def per_example_iou(
 ) -> np.ndarray:
     """Occupancy IoU of the posterior-mean reconstruction of each example in ``indices``
     (two empty occupancies count as a perfect match, as in :func:`occupancy_iou`)."""
-    return np.array(
-        [i / u if u else 1.0 for i, u in _overlaps(vae, dataset, indices, precision, batch_size)]
-    )
+    batches = _batches(dataset, indices, batch_size)
+    return _ious(_overlaps(_reconstruct(vae, batches, precision)))
 
 
-@torch.no_grad()
-def _overlaps(
-    vae: StructureVAE, dataset: SDFExamples, indices: Sequence[int], precision: str, batch_size: int
-) -> list[tuple[int, int]]:
-    """(|∩|, |∪|) of the occupancies of each reconstruction and its target."""
-    vae.eval()
-    device = next(vae.parameters()).device
-    out: list[tuple[int, int]] = []
-    for sdf in DataLoader(Subset(dataset, list(indices)), batch_size=batch_size, shuffle=False):
-        sdf = sdf.to(device)
-        with autocast(precision, device):
-            z, _, _ = vae.encode(sdf, sample=False)
-            recon = vae.decode(z)
-        a, b = (recon.float() < 0).flatten(1), (sdf < 0).flatten(1)
-        out += list(zip((a & b).sum(1).tolist(), (a | b).sum(1).tolist(), strict=True))
-    return out
-
-
-@torch.no_grad()
 def posterior_diagnostics(
     vae: StructureVAE, dataset: SDFExamples, indices: Sequence[int], batch_size: int = 4
 ) -> dict[str, list[float] | float]:
@@ -102,30 +117,27 @@ def posterior_diagnostics(
     These are the numbers that showed session 4 what held the `small` VAE back: σ ≈ 0.95
     against means of std 0.1–0.6, and a −0.32 voxel bias.
     """
-    vae.eval()
-    device = next(vae.parameters()).device
-    sigma_sum, count, means, err_sum, band_count = None, 0, [], 0.0, 0
-    for sdf in DataLoader(Subset(dataset, list(indices)), batch_size=batch_size, shuffle=False):
-        sdf = sdf.to(device)
-        _, mean, logvar = vae.encode(sdf, sample=False)
-        recon = vae.decode(mean)
-        sigma = torch.exp(0.5 * logvar).sum(dim=(0, 2, 3, 4))
-        sigma_sum = sigma if sigma_sum is None else sigma_sum + sigma
-        count += logvar[:, 0].numel()
-        means.append(mean.transpose(0, 1).flatten(1))
-        h = 2.0 / sdf.shape[-1]
-        band = sdf.abs() < 2 * h
-        err_sum += float((recon - sdf)[band].sum()) / h
-        band_count += int(band.sum())
+    return _diagnostics(_reconstruct(vae, _batches(dataset, indices, batch_size), "fp32"))
+
+
+def _diagnostics(passes: Sequence[tuple[torch.Tensor, ...]]) -> dict[str, list[float] | float]:
+    sdf = torch.cat([p[0] for p in passes])
+    mean, logvar, recon = (torch.cat([p[k] for p in passes]) for k in (1, 2, 3))
+    h = 2.0 / sdf.shape[-1]
+    band = sdf.abs() < 2 * h
     return {
-        "posterior_sigma": [round(float(x), 3) for x in sigma_sum / count],
-        "latent_mean_std": [round(float(x), 3) for x in torch.cat(means, dim=1).std(dim=1)],
-        "band_signed_error_voxels": round(err_sum / max(band_count, 1), 3),
+        "posterior_sigma": [
+            round(float(x), 3) for x in torch.exp(0.5 * logvar).mean(dim=(0, 2, 3, 4))
+        ],
+        "latent_mean_std": [round(float(x), 3) for x in mean.transpose(0, 1).flatten(1).std(dim=1)],
+        "band_signed_error_voxels": round(float((recon - sdf)[band].mean()) / h, 3)
+        if band.any()
+        else 0.0,
     }
 
 
 def _summary(overlaps: list[tuple[int, int]]) -> dict[str, float]:
-    iou = np.array([i / u if u else 1.0 for i, u in overlaps])
+    iou = _ious(overlaps)
     inter, union = (sum(x) for x in zip(*overlaps, strict=True))
     return {
         "mean": round(float(iou.mean()), 4),
@@ -150,9 +162,11 @@ def vae_iou_report(
         dataset = SDFExamples([folder], [key], resolution)
         idx = spread_indices(len(dataset), n)
         entry: dict = {"n": len(idx), "of": len(dataset)}
+        batches = _batches(dataset, idx, 4)  # read once, scored at every precision
+        fp32 = _reconstruct(vae, batches, "fp32")
         for p in precisions:
-            entry[p] = _summary(_overlaps(vae, dataset, idx, p, 4))
-        entry["posterior"] = posterior_diagnostics(vae, dataset, idx)
+            entry[p] = _summary(_overlaps(fp32 if p == "fp32" else _reconstruct(vae, batches, p)))
+        entry["posterior"] = _diagnostics(fp32)
         report["sets"][f"{folder}:{key}"] = entry
     return report
 
