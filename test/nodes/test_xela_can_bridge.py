@@ -53,6 +53,16 @@ class Ros:
         assert wait_for(lambda: self.bridge.pub.get_subscription_count() > 0, TIMEOUT)
         return self.bridge
 
+    def start_live(self, bus, **params):
+        """Start a bridge on ``bus``'s virtual channel and wait until its own bus is open: a
+        virtual bus drops frames sent before a receiver exists, and on a loaded machine the
+        bridge's thread can open it well after the node is up. The bridge's start-streaming
+        command is the sign that it is listening."""
+        bridge = self.start_bridge(**params)
+        start = bus.recv(timeout=TIMEOUT)
+        assert start is not None, "the bridge never opened its bus"
+        return bridge, start
+
     def latest(self, predicate=lambda r: True):
         """Wait for a tactile message whose readings satisfy ``predicate``."""
 
@@ -103,8 +113,7 @@ def _scan(hand, z_extra=0, pressed=()):
 
 def test_frames_on_a_virtual_bus_come_out_as_tactile(ros, hand):
     with can.Bus(interface="virtual", channel="bridge_live") as bus:
-        ros.start_bridge(**_live("bridge_live"))
-        start = bus.recv(timeout=TIMEOUT)  # the bridge asks the boards to stream
+        _, start = ros.start_live(bus, **_live("bridge_live"))  # the bridge asks boards to stream
         assert start.arbitration_id == 0x201 and bytes(start.data) == b"\x07\x00"
         for raw in (_scan(hand), _scan(hand), _scan(hand, pressed=[20, 40])):
             for msg in scan_frames(hand, raw):
@@ -121,7 +130,7 @@ def test_frames_on_a_virtual_bus_come_out_as_tactile(ros, hand):
 
 def test_garbage_frames_are_counted_and_do_not_kill_it(ros, hand):
     with can.Bus(interface="virtual", channel="bridge_garbage") as bus:
-        ros.start_bridge(**_live("bridge_garbage"), warn_period=0.1)
+        ros.start_live(bus, **_live("bridge_garbage"), warn_period=0.1)
         garbage = [
             can.Message(arbitration_id=0x710, data=[1, 2, 3], is_extended_id=False),
             can.Message(arbitration_id=0x7F0, data=bytes(8), is_extended_id=False),
@@ -159,7 +168,7 @@ def test_garbage_frames_are_counted_and_do_not_kill_it(ros, hand):
 
 def test_rezero_service(ros, hand):
     with can.Bus(interface="virtual", channel="bridge_rezero") as bus:
-        ros.start_bridge(**_live("bridge_rezero"))
+        ros.start_live(bus, **_live("bridge_rezero"))
         for _ in range(3):
             for msg in scan_frames(hand, _scan(hand)):
                 bus.send(msg)
