@@ -470,6 +470,7 @@ def run_eval(
         [(i, float(ds.metadata(i)["occlusion_ratio"])) for i in indices],
         cfg.bins,
         cfg.qualitative if methods else 0,
+        groups={i: ds.metadata(i)["object"].get("instance_id") for i in indices},
     )
     rows: dict[int, QualitativeRow] = {}
     hands = HandCache(reconstructor)

@@ -10,7 +10,7 @@ ones of the first seed.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -34,25 +34,37 @@ METHOD_COLORS = (
 )
 
 
-def pick_spread(ratios: Sequence[tuple[int, float]], bins: int, n: int) -> list[int]:
+def pick_spread(
+    ratios: Sequence[tuple[int, float]],
+    bins: int,
+    n: int,
+    groups: Mapping[int, object] | None = None,
+) -> list[int]:
     """Up to ``n`` sample ids spread over the occlusion bins, ordered by occlusion.
 
     ``ratios``: (sample id, occlusion ratio in [0, 1]) pairs. The bins (``bins`` equal-width)
     take turns B1 → BK, each giving its next sample in the given order, until ``n`` are chosen.
+    ``groups`` (sample id → object id): a bin gives its first sample of an object not shown
+    yet, if it has one. The eval folders are grouped by object, so without this every bin's
+    first sample can be the same object and the grid shows one box four times.
     """
     from physgen_ros.eval.protocol import occlusion_bin
 
     if n <= 0:
         return []
+    group = (lambda s: groups.get(s, s)) if groups is not None else (lambda s: s)
     by_bin: dict[str, list[tuple[int, float]]] = {}
     for sample, ratio in ratios:
         by_bin.setdefault(occlusion_bin(ratio, bins), []).append((sample, float(ratio)))
     queues = [by_bin[b] for b in sorted(by_bin, key=lambda b: int(b[1:]))]
     chosen: list[tuple[int, float]] = []
+    shown: set = set()
     while len(chosen) < n and any(queues):
         for q in queues:
             if q and len(chosen) < n:
-                chosen.append(q.pop(0))
+                k = next((j for j, (s, _) in enumerate(q) if group(s) not in shown), 0)
+                chosen.append(q.pop(k))
+                shown.add(group(chosen[-1][0]))
     return [s for s, _ in sorted(chosen, key=lambda sr: (sr[1], sr[0]))]
 
 

@@ -197,6 +197,17 @@ def test_pick_spread_covers_the_bins():
     assert pick_spread(ratios, 5, 0) == []
 
 
+def test_pick_spread_prefers_objects_not_shown_yet():
+    # two bins, each listing object "a" first: without groups both picks are "a"
+    ratios = [(0, 0.05), (1, 0.1), (2, 0.15), (3, 0.9), (4, 0.95)]
+    groups = {0: "a", 1: "a", 2: "b", 3: "a", 4: "c"}
+    assert pick_spread(ratios, 5, 2) == [0, 3]
+    assert pick_spread(ratios, 5, 2, groups) == [0, 4]
+    assert pick_spread(ratios, 5, 3, groups) == [0, 2, 4]
+    # when a bin holds only shown objects it still gives its first sample
+    assert pick_spread(ratios, 5, 5, {i: "a" for i in range(5)}) == [0, 1, 2, 3, 4]
+
+
 def test_run_eval_variants_noise_qualitative_and_speed(grasp_dir, tmp_path):
     torch.set_num_threads(1)
     cfg = EvalConfig(
