@@ -24,7 +24,9 @@ A thin shell over :class:`physgen_ros.pipeline.Reconstructor`:
   node keeps running. ``continuous: true`` reconstructs at up to ``max_rate`` Hz.
 - Outputs, stamped with the image's stamp in its frame: ``~/object_marker``
   (visualization_msgs/Marker TRIANGLE_LIST), ``~/object_mesh`` (shape_msgs/Mesh),
-  ``~/object_pose`` (geometry_msgs/PoseStamped); ``/diagnostics`` at 1 Hz.
+  ``~/object_pose`` (geometry_msgs/PoseStamped); ``/diagnostics`` at 1 Hz, which also names
+  any publisher on an input topic that DDS will not connect (``unheard_<input>``: incompatible
+  QoS or another type; ``nodes/unheard.py``).
 
 Callbacks only buffer; reconstruction runs on a worker thread, and the service callback is a
 coroutine that awaits it, so one SingleThreadedExecutor keeps every input flowing during a
@@ -72,6 +74,7 @@ from msg_adapters.deferred import Deferred
 from msg_adapters.reconstruction import mesh_to_marker_cdr, mesh_to_shape_msg_cdr, pose_to_msg
 from physgen_ros.hand_mount import pose_matrix
 from physgen_ros.nodes.main_thread_jobs import MainThreadJobs
+from physgen_ros.nodes.unheard import unheard_publishers
 from physgen_ros.observation_builder import IMAGE_KEYS, BuilderConfig, ObservationBuilder
 from physgen_ros.pipeline import Reconstruction, Reconstructor
 from physgen_ros.sync import StaleInput
@@ -163,6 +166,8 @@ class ReconstructionNode(LifecycleNode):
         self._group = ReentrantCallbackGroup()
         self._polled = _PolledInputs()
         self._inputs: list[tuple[Subscription, Any]] = []
+        self._input_types: dict[str, tuple[Subscription, Any]] = {}
+        self._unheard_logged: set[tuple[str, str]] = set()
         self._worker = jobs or ThreadPoolExecutor(max_workers=1, thread_name_prefix="reconstruct")
         self._busy = threading.Lock()
         self._stats_lock = threading.Lock()
@@ -257,6 +262,7 @@ class ReconstructionNode(LifecycleNode):
                 )
                 self._handles.append(sub)
                 self._inputs.append((sub, callback))
+                self._input_types[key] = (sub, msg_type)
         except (RuntimeError, ValueError, InvalidQosOverridesError) as exc:
             self.get_logger().error(f"activate failed: bad QoS override: {exc}")
             self._destroy_handles()
@@ -284,7 +290,7 @@ class ReconstructionNode(LifecycleNode):
                 self.destroy_guard_condition(h)
             else:
                 self.destroy_timer(h)
-        self._handles, self._inputs = [], []
+        self._handles, self._inputs, self._input_types = [], [], {}
 
     def on_deactivate(self, state: State) -> TransitionCallbackReturn:
         self._destroy_handles()
@@ -441,10 +447,34 @@ class ReconstructionNode(LifecycleNode):
                 last_contact_residual_mm=str(last.contact_residual_mm),
                 last_used_touch=str(last.used_touch),
             )
+        unheard = self._unheard()
+        if unheard:
+            values.update({f"unheard_{k}": "; ".join(v) for k, v in unheard.items()})
+            status.level = DiagnosticStatus.WARN
+            note = "publishers it cannot hear on " + ", ".join(unheard)
+            status.message = note if healthy else f"{error}; {note}"
         status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
         msg = DiagnosticArray(status=[status])
         msg.header.stamp = self.get_clock().now().to_msg()
         self.diag_pub.publish(msg)
+
+    def _unheard(self) -> dict[str, list[str]]:
+        """Input → the publishers on its topic that cannot reach it (unheard.py); each new
+        one is logged once."""
+        found = {}
+        for key, (sub, msg_type) in list(self._input_types.items()):
+            try:
+                pubs = self.get_publishers_info_by_topic(sub.topic_name)
+            except (RuntimeError, InvalidHandle):  # shutting down
+                continue
+            problems = unheard_publishers(pubs, sub.qos_profile, msg_type)
+            if problems:
+                found[key] = problems
+            for line in problems:
+                if (sub.topic_name, line) not in self._unheard_logged:
+                    self._unheard_logged.add((sub.topic_name, line))
+                    self.get_logger().warning(f"{sub.topic_name}: cannot hear {line}")
+        return found
 
     def destroy_node(self) -> None:
         self._worker.shutdown(wait=True, cancel_futures=True)

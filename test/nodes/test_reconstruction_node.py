@@ -11,6 +11,7 @@ from rclpy.lifecycle import TransitionCallbackReturn
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from ros_harness import FRAME, INPUTS, Ros, mount_parameters, tiny_reconstructor, wait
+from std_msgs.msg import String
 from visualization_msgs.msg import Marker
 
 from msg_adapters.factory import RclpyFactory, stamp_ns
@@ -89,6 +90,42 @@ def test_reliability_override_serves_a_reliable_only_publisher(sample):
         assert len(qos) == len(INPUTS)
         assert {q.reliability for q in qos.values()} == {ReliabilityPolicy.RELIABLE}
     finally:
+        ros.close()
+
+
+def test_publishers_it_cannot_hear_are_named_in_diagnostics(sample):
+    rec, sensors, arrays, meta = sample
+    # joint_states made reliable-only while the probe publishes best effort: DDS never
+    # matches them; and a String publisher on the object mask's topic
+    overrides = [
+        Parameter("qos_overrides./joint_states.subscription.reliability", value="reliable")
+    ]
+    ros = Ros(rec, meta, parameters=overrides)
+    # another participant: Fast DDS refuses a second type on a topic within one
+    other_context = rclpy.Context()
+    rclpy.init(context=other_context)
+    other = rclpy.create_node("other", context=other_context)
+    try:
+        other.create_publisher(String, "masks/object", 10)
+        d = ros.diagnostic(
+            lambda d: "unheard_joint_states" in d and "unheard_object_mask" in d, timeout=10.0
+        )
+        assert d is not None, "no diagnostics named the unheard publishers"
+        assert d["level"] == "1" and "cannot hear" in d["message"]
+        assert d["unheard_joint_states"] == (
+            "/probe: incompatible QoS: best effort publisher and reliable subscription"
+        )
+        expected = "/other publishes std_msgs/msg/String, expected sensor_msgs/msg/Image"
+        assert d["unheard_object_mask"] == expected
+        # the compatible publishers (best effort into best effort) are not named
+        assert not {"unheard_image", "unheard_camera_info", "unheard_tactile"} & set(d)
+        # and the node still serves its inputs: the image group keeps arriving
+        t = 4_000_000_000
+        ros.publish(ros.sample(arrays, meta, sensors, t))
+        assert wait(lambda: ros.node.builder.sync.status()["image"] == t)
+    finally:
+        other.destroy_node()
+        rclpy.shutdown(context=other_context)
         ros.close()
 
 
