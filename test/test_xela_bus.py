@@ -8,6 +8,9 @@ import pytest
 from physgen_ros import xela_bus
 from physgen_ros.xela_bus import BusConfig, CanSource, wait_for
 
+# generous: wait_for returns as soon as the condition holds, and CI machines can be loaded
+TIMEOUT = 10.0
+
 FIXTURE = Path(__file__).parent / "fixtures" / "xela_sample.log"
 FAST = {"backoff_initial": 0.02, "backoff_max": 0.08, "recv_timeout": 0.01}
 
@@ -48,10 +51,10 @@ def test_frames_reach_the_callback_and_start_commands_go_out():
         src = CanSource(BusConfig(channel="bus_live", **FAST), got.append, [start])
         src.start()
         try:
-            first = peer.recv(timeout=2.0)
+            first = peer.recv(timeout=TIMEOUT)
             assert first.arbitration_id == 0x201 and bytes(first.data) == b"\x07\x00"
             peer.send(can.Message(arbitration_id=0x710, data=bytes(8), is_extended_id=False))
-            assert wait_for(lambda: len(got) == 1, 2.0)
+            assert wait_for(lambda: len(got) == 1, TIMEOUT)
             assert src.state == xela_bus.CONNECTED and src.bus_state == "ACTIVE"
         finally:
             src.stop()
@@ -66,11 +69,11 @@ def test_reconnects_with_backoff_after_open_and_receive_errors():
         src.start()
         try:
             # two failed opens, then a bus that dies after one frame, then a healthy one
-            assert wait_for(lambda: factory.opens >= 3 and src.state == xela_bus.CONNECTED, 3.0)
+            assert wait_for(lambda: factory.opens >= 3 and src.state == xela_bus.CONNECTED, TIMEOUT)
             peer.send(can.Message(arbitration_id=0x710, data=bytes(8), is_extended_id=False))
-            assert wait_for(lambda: factory.opens >= 4 and src.state == xela_bus.CONNECTED, 3.0)
+            assert wait_for(lambda: factory.opens >= 4 and src.state == xela_bus.CONNECTED, TIMEOUT)
             peer.send(can.Message(arbitration_id=0x711, data=bytes(8), is_extended_id=False))
-            assert wait_for(lambda: len(got) == 2, 3.0)
+            assert wait_for(lambda: len(got) == 2, TIMEOUT)
         finally:
             src.stop()
     assert src.errors == 3 and src.reconnects == 3
@@ -82,11 +85,11 @@ def test_log_replay_and_missing_log():
     got = []
     src = CanSource(BusConfig(log_file=str(FIXTURE), replay_realtime=False), got.append)
     src.start()
-    assert wait_for(lambda: src.state == xela_bus.REPLAY_DONE, 5.0)
+    assert wait_for(lambda: src.state == xela_bus.REPLAY_DONE, TIMEOUT)
     assert len(got) == len(FIXTURE.read_text().splitlines())
     missing = CanSource(BusConfig(log_file="/nonexistent/x.log"), got.append)
     missing.start()
-    assert wait_for(lambda: missing.state == xela_bus.FAILED, 2.0)
+    assert wait_for(lambda: missing.state == xela_bus.FAILED, TIMEOUT)
     assert missing.errors == 1
 
 
