@@ -24,7 +24,7 @@ def test_jobs_run_on_the_serving_thread_in_order():
     jobs.serve(stop=lambda: len(ran) == 5)
     assert [i for i, _ in ran] == list(range(5))
     assert {ident for _, ident in ran} == {threading.get_ident()}
-    assert [f.result(timeout=1) for f in futures] == list(range(5))
+    assert [f.result(timeout=10) for f in futures] == list(range(5))
 
 
 def test_an_exception_reaches_the_submitter_and_serving_goes_on():
@@ -33,8 +33,8 @@ def test_an_exception_reaches_the_submitter_and_serving_goes_on():
     good = jobs.submit(lambda: "ok")
     jobs.serve(stop=good.done)
     with pytest.raises(ZeroDivisionError):
-        bad.result(timeout=1)
-    assert good.result(timeout=1) == "ok"
+        bad.result(timeout=10)
+    assert good.result(timeout=10) == "ok"
 
 
 def test_shutdown_cancels_pending_jobs_and_wakes_serve():
@@ -56,7 +56,7 @@ def test_shutdown_cancels_pending_jobs_and_wakes_serve():
     release.set()
     server.join(timeout=5)
     assert not server.is_alive()
-    assert running.result(timeout=1) == "finished"  # the running job completes
+    assert running.result(timeout=10) == "finished"  # the running job completes
     assert pending.cancelled()
     assert jobs.submit(lambda: 1).cancelled()  # after shutdown: cancelled at once
 

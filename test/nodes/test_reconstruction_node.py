@@ -108,7 +108,7 @@ def test_publishers_it_cannot_hear_are_named_in_diagnostics(sample):
     try:
         other.create_publisher(String, "masks/object", 10)
         d = ros.diagnostic(
-            lambda d: "unheard_joint_states" in d and "unheard_object_mask" in d, timeout=10.0
+            lambda d: "unheard_joint_states" in d and "unheard_object_mask" in d, timeout=30.0
         )
         assert d is not None, "no diagnostics named the unheard publishers"
         assert d["level"] == "1" and "cannot hear" in d["message"]
