@@ -302,6 +302,15 @@ def test_the_eval_presets_load():
     }
     quick = EvalConfig.from_dict(yaml.safe_load(config_path("eval_quick.yaml").read_text()))
     assert quick.variants == {} and len(quick.noise) == 3
+    ours = EvalConfig.from_dict(yaml.safe_load(config_path("eval_ours.yaml").read_text()))
+    assert ours.methods == ("ours",) and ours.variants == {} and not ours.noise
+    # the same 40 views as the full preset, so their records pair per view
+    assert (ours.test, ours.samples_per_bin, ours.seeds, ours.bins) == (
+        full.test,
+        full.samples_per_bin,
+        full.seeds,
+        full.bins,
+    )
 
 
 def test_stride_noise_methods_and_resume_after_an_interruption(grasp_dir, tmp_path):
