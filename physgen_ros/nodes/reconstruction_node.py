@@ -165,8 +165,7 @@ class ReconstructionNode(LifecycleNode):
         self._handles: list[Any] = []
         self._group = ReentrantCallbackGroup()
         self._polled = _PolledInputs()
-        self._inputs: list[tuple[Subscription, Any]] = []
-        self._input_types: dict[str, tuple[Subscription, Any]] = {}
+        self._inputs: list[tuple[str, Subscription, Any]] = []  # key, subscription, callback
         self._unheard_logged: set[tuple[str, str]] = set()
         self._worker = jobs or ThreadPoolExecutor(max_workers=1, thread_name_prefix="reconstruct")
         self._busy = threading.Lock()
@@ -261,8 +260,7 @@ class ReconstructionNode(LifecycleNode):
                     raw=True,
                 )
                 self._handles.append(sub)
-                self._inputs.append((sub, callback))
-                self._input_types[key] = (sub, msg_type)
+                self._inputs.append((key, sub, callback))
         except (RuntimeError, ValueError, InvalidQosOverridesError) as exc:
             self.get_logger().error(f"activate failed: bad QoS override: {exc}")
             self._destroy_handles()
@@ -290,7 +288,7 @@ class ReconstructionNode(LifecycleNode):
                 self.destroy_guard_condition(h)
             else:
                 self.destroy_timer(h)
-        self._handles, self._inputs, self._input_types = [], [], {}
+        self._handles, self._inputs = [], []
 
     def on_deactivate(self, state: State) -> TransitionCallbackReturn:
         self._destroy_handles()
@@ -303,7 +301,7 @@ class ReconstructionNode(LifecycleNode):
     # ------------------------------------------------------------- inputs
     def _poll(self) -> None:
         """Take every queued input message (oldest first) and hand it to its callback."""
-        for sub, callback in self._inputs:
+        for _, sub, callback in self._inputs:
             for _ in range(MAX_TAKES_PER_POLL):
                 try:
                     with sub.handle:
@@ -462,12 +460,12 @@ class ReconstructionNode(LifecycleNode):
         """Input → the publishers on its topic that cannot reach it (unheard.py); each new
         one is logged once."""
         found = {}
-        for key, (sub, msg_type) in list(self._input_types.items()):
+        for key, sub, _ in list(self._inputs):
             try:
                 pubs = self.get_publishers_info_by_topic(sub.topic_name)
             except (RuntimeError, InvalidHandle):  # shutting down
                 continue
-            problems = unheard_publishers(pubs, sub.qos_profile, msg_type)
+            problems = unheard_publishers(pubs, sub.qos_profile, sub.msg_type)
             if problems:
                 found[key] = problems
             for line in problems:
