@@ -10,15 +10,23 @@ Split (the paper tests on YCB objects never seen in training; :class:`SplitConfi
   the paper's GSO training set — and all three have YCB counterparts (025, 011, 048);
 - **held-out instances** — a fixed fraction of the instances of every other family.
 
+Which instances are held out depends on how many are drawn per family (a permutation of
+``range(n)``), and datasets of different sizes draw different ``n``: until session 6 a
+60-object training set shared 13 objects with the 24-object test set. So the training split
+also leaves out every instance that a test split of up to ``PROTECTED_TEST_OBJECTS`` objects
+(:func:`procedural_objects`) can hold, whatever its size; the test splits themselves are
+unchanged, so every test set keeps its objects.
+
 Everything is fixed by ``SplitConfig.seed``: object seeds come from (seed, family, index)
 through ``shapes.object_seed``, so a split is the same in every process.
 """
 
 from __future__ import annotations
 
+import functools
 import warnings
 import zlib
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -29,6 +37,10 @@ from physgen_ros.data.shapes import FAMILY_NAMES, ObjectInstance, make_object, o
 
 MESH_SUFFIXES = (".obj", ".stl", ".ply", ".glb", ".gltf", ".off")
 DEFAULT_TEST_FAMILIES = ("mug", "banana", "hammer")
+# Test sets (split "test") of up to this many procedural objects share no object with any
+# training set. The project's test sets have 24 and 40; the price is ~10 % fewer training
+# instances per family.
+PROTECTED_TEST_OBJECTS = 80
 
 
 # --------------------------------------------------------------------------- splits
@@ -105,23 +117,76 @@ class ObjectSplit:
         return self.test_unseen_families + self.test_unseen_instances
 
 
+def _held_out_indices(cfg: SplitConfig, family: str, n: int) -> set[int]:
+    """Instance indices of ``family`` held out when ``n`` instances are drawn."""
+    # Own stream per family (salted): changing one family's count leaves the others alone.
+    rng = np.random.default_rng([cfg.seed, zlib.crc32(family.encode()), 0x5EED])
+    return set(rng.permutation(n)[: round(cfg.test_fraction * n)].tolist())
+
+
+def _test_split_size(cfg: SplitConfig, n: int) -> int:
+    """Objects in the "test" split when ``n`` instances per family are drawn."""
+    held_families = len(cfg.test_families)
+    return held_families * n + (len(cfg.families) - held_families) * round(cfg.test_fraction * n)
+
+
+def _draw_size(cfg: SplitConfig, objects: int, enough) -> int:
+    """Instances per family :func:`procedural_objects` draws: twice the even share, doubled
+    until ``enough(n)``."""
+    n = -(-objects // len(cfg.families)) * 2 + 2
+    while not enough(n):
+        n *= 2
+    return n
+
+
+@functools.lru_cache(maxsize=256)
+def _protected_indices(cfg: SplitConfig, family: str) -> frozenset[int]:
+    """Every index of ``family`` that a "test" split of ≤ PROTECTED_TEST_OBJECTS objects holds."""
+    sizes = {
+        _draw_size(cfg, k, functools.partial(_holds_at_least, cfg, k))
+        for k in range(1, PROTECTED_TEST_OBJECTS + 1)
+    }
+    return frozenset().union(*(_held_out_indices(cfg, family, n) for n in sizes))
+
+
+def _holds_at_least(cfg: SplitConfig, objects: int, n: int) -> bool:
+    return _test_split_size(cfg, n) >= objects
+
+
 def split_objects(config: SplitConfig | None = None) -> ObjectSplit:
     """Draw the procedural object set of ``config`` and split it (see the module docstring)."""
     cfg = SplitConfig() if config is None else config
     train, unseen_fam, unseen_inst = [], [], []
     n = int(cfg.instances_per_family)
-    n_test = round(cfg.test_fraction * n)
     for family in cfg.families:
         specs = [ObjectSpec(family, i, object_seed(cfg.seed, family, i)) for i in range(n)]
         if family in cfg.test_families:
             unseen_fam += specs
             continue
-        # Own stream per family (salted): changing one family's count leaves the others alone.
-        rng = np.random.default_rng([cfg.seed, zlib.crc32(family.encode()), 0x5EED])
-        test_idx = set(rng.permutation(n)[:n_test].tolist())
+        test_idx = _held_out_indices(cfg, family, n)
+        protected = _protected_indices(replace(cfg, instances_per_family=1), family)
         for s in specs:
-            (unseen_inst if s.index in test_idx else train).append(s)
+            if s.index in test_idx:
+                unseen_inst.append(s)
+            elif s.index not in protected:
+                train.append(s)
     return ObjectSplit(tuple(train), tuple(unseen_fam), tuple(unseen_inst))
+
+
+def procedural_objects(split: str, objects: int, seed: int = 0) -> list[ObjectSpec]:
+    """The first ``objects`` procedural objects of ``split`` ("train", "test",
+    "test_unseen_families", "test_unseen_instances"), family-interleaved (index 0 of every
+    family, then index 1, …) so that the first N cover the families evenly.
+    """
+    base = SplitConfig(seed=seed)
+
+    def enough(n: int) -> bool:
+        return len(getattr(split_objects(replace(base, instances_per_family=n)), split)) >= objects
+
+    n = _draw_size(base, objects, enough)
+    specs = list(getattr(split_objects(replace(base, instances_per_family=n)), split))
+    specs.sort(key=lambda s: (s.index, FAMILY_NAMES.index(s.family)))
+    return specs[:objects]
 
 
 # --------------------------------------------------------------------------- mesh folders

@@ -22,10 +22,14 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from physgen_ros.data.catalog import SplitConfig, load_mesh_folder, split_objects
+from physgen_ros.data.catalog import (
+    PROTECTED_TEST_OBJECTS,
+    load_mesh_folder,
+    procedural_objects,
+)
 from physgen_ros.data.grasps import GraspConfig, synthesize_grasps
 from physgen_ros.data.samples import SampleConfig, grasp_samples, pretrain_samples
-from physgen_ros.data.shapes import FAMILY_NAMES, ObjectInstance
+from physgen_ros.data.shapes import ObjectInstance
 from physgen_ros.data.storage import shard_is_complete, write_dataset_info, write_shard
 from physgen_ros.posed_sdf import DEFAULT_SCENE_PAD_M, build_object_volume
 
@@ -81,23 +85,17 @@ def parse_shard(text: str) -> tuple[int, int]:
 
 
 def object_list(cfg: GenerateConfig) -> list[ObjectInstance | object]:
-    """The dataset's objects in shard order (ObjectSpec for procedural ones, built lazily).
-
-    Procedural objects are taken family-interleaved (index 0 of every family, then index 1, …)
-    so the first N objects cover the families evenly.
-    """
+    """The dataset's objects in shard order (ObjectSpec for procedural ones, built lazily;
+    :func:`catalog.procedural_objects`)."""
     if cfg.mesh_folder is not None:
         objs = load_mesh_folder(cfg.mesh_folder, seed=cfg.seed)
         return list(objs[: cfg.objects])
-    per_family = -(-cfg.objects // len(FAMILY_NAMES)) * 2 + 2
-    while True:  # draw more instances per family until the split holds enough objects
-        split = split_objects(SplitConfig(seed=cfg.seed, instances_per_family=per_family))
-        specs = list(getattr(split, cfg.split))
-        if len(specs) >= cfg.objects:
-            break
-        per_family *= 2
-    specs.sort(key=lambda s: (s.index, FAMILY_NAMES.index(s.family)))
-    return specs[: cfg.objects]
+    if cfg.split == "test" and cfg.objects > PROTECTED_TEST_OBJECTS:
+        warnings.warn(
+            f"a test split of {cfg.objects} > {PROTECTED_TEST_OBJECTS} objects may share "
+            "objects with training sets (catalog.PROTECTED_TEST_OBJECTS)", stacklevel=2
+        )
+    return list(procedural_objects(cfg.split, cfg.objects, cfg.seed))
 
 
 _WORKER: dict = {}

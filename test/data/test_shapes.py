@@ -2,12 +2,20 @@
 
 from __future__ import annotations
 
+import hashlib
+
 import numpy as np
 import pytest
 import trimesh
 
 from physgen_ros.data.appearance import PATTERNS, Appearance
-from physgen_ros.data.catalog import SplitConfig, load_mesh_folder, split_objects
+from physgen_ros.data.catalog import (
+    PROTECTED_TEST_OBJECTS,
+    SplitConfig,
+    load_mesh_folder,
+    procedural_objects,
+    split_objects,
+)
 from physgen_ros.data.shapes import (
     FAMILY_NAMES,
     MAX_EXTENT,
@@ -191,12 +199,36 @@ def test_split_is_disjoint_deterministic_and_holds_out_families():
     assert {s.family for s in split.test_unseen_families} == set(cfg.test_families)
     n_train_fams = len(FAMILY_NAMES) - len(cfg.test_families)
     assert len(split.test_unseen_instances) == 4 * n_train_fams
-    assert len(split.train) == 16 * n_train_fams
+    # the rest is train, less the instances smaller test splits would hold (protected)
+    assert 0 < len(split.train) <= 16 * n_train_fams
     assert split_objects(cfg) == split
     other = split_objects(SplitConfig(seed=6, instances_per_family=20, test_fraction=0.2))
     assert {s.instance_id for s in other.train} != train_ids
     spec = split.train[0]
     assert spec.build().instance_id == spec.instance_id
+
+
+def _ids(split: str, objects: int) -> list[str]:
+    return [s.instance_id for s in procedural_objects(split, objects, seed=0)]
+
+
+def test_training_sets_of_any_size_share_no_object_with_the_test_sets():
+    # Until session 6 a 60-object training set held 13 of the 24-object test set's objects:
+    # the held-out instances depend on how many are drawn per family.
+    tests = {k: set(_ids("test", k)) for k in (8, 24, 40, PROTECTED_TEST_OBJECTS)}
+    for size in (60, 400, 600, 2400):
+        train = set(_ids("train", size))
+        assert len(train) == size
+        for k, test in tests.items():
+            assert not train & test, (size, k)
+
+
+def test_the_project_test_sets_keep_their_objects():
+    # grasp_test (24 objects) and pretrain_test (40), in shard order, as generated since
+    # session 1: every figure in docs/ was measured on these objects.
+    digest = {k: hashlib.sha256(",".join(_ids("test", k)).encode()).hexdigest()[:16]
+              for k in (24, 40)}
+    assert digest == {24: "66d1867c2ffd63aa", 40: "acd0ffda1404d8f7"}
 
 
 def test_split_config_validation():
