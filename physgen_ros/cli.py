@@ -39,6 +39,7 @@ def _cmd_data_generate(args: argparse.Namespace) -> int:
         grasps_per_object=args.grasps_per_object,
         split=args.split,
         mesh_folder=args.mesh_folder,
+        compact=args.compact,
     )
     print(json.dumps(generate(cfg, args.out, parse_shard(args.shard), args.workers)))
     return 0
@@ -289,6 +290,8 @@ def build_parser() -> argparse.ArgumentParser:
     gen.add_argument("--mesh-folder", default=None, help="use these meshes (metres) instead")
     gen.add_argument("--shard", default="0/1", help="i/N: this machine's share of the shards")
     gen.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
+    gen.add_argument("--compact", action="store_true",
+                     help="store SDFs with the compact codec (~3x smaller; storage.encode_sdf)")
     gen.set_defaults(func=_cmd_data_generate)
     show = dsub.add_parser("show", help="contact sheet PNG of random samples")
     show.add_argument("dir")

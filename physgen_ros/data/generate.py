@@ -50,6 +50,7 @@ class GenerateConfig:
     split: str = "train"
     mesh_folder: str | None = None
     hand: str = "icub_left_hand_mk3"
+    compact: bool = False  # SDFs through storage.encode_sdf (training sets; ~3x smaller)
     sample: SampleConfig = field(default_factory=SampleConfig)
     grasp: GraspConfig = field(default_factory=GraspConfig)
 
@@ -150,7 +151,8 @@ def _make_shard(job: tuple[int, object, str]) -> tuple[int, int]:
             samples += grasp_samples(
                 obj, volume, grasp, g, hand, sensors, cfg.views, rng, cfg.sample
             )
-    return k, write_shard(out, k, samples)
+    sdf_keys = ("object_sdf", "hand_sdf") if cfg.compact else ()
+    return k, write_shard(out, k, samples, sdf_keys=sdf_keys)
 
 
 def generate(
@@ -162,7 +164,7 @@ def generate(
 ) -> dict:
     """Generate (or resume) this machine's shards of the dataset; return a summary."""
     out = Path(out)
-    write_dataset_info(out, cfg.to_dict())
+    write_dataset_info(out, cfg.to_dict(), added={"compact": False})
     i, n = shard
     objects = object_list(cfg)
     todo = [

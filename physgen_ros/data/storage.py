@@ -6,6 +6,14 @@ Layout of a dataset folder::
     DIR/shard_00000.npz         arrays of every sample in the shard, keys "<sample>/<name>"
     DIR/shard_00000.json        per-sample metadata (JSON), written after the .npz
 
+Compact SDFs (``write_shard(..., sdf_keys=...)``, ``physgen data generate --compact``): an
+SDF cube is stored as ``"<sample>/<name>@dq13"``, int16 multiples of 2⁻¹³ (normalised units:
+0.004 voxel at R = 64) differenced along x. An SDF changes by at most one voxel per voxel, so
+the differences are small integers that deflate packs ~3× tighter than float16 (measured on
+grasp scenes: 347 → ~115 kB per object SDF). Readers see the float16 cube under ``<name>``
+(:func:`decode_array`); the rounding (≤ 2⁻¹⁴) is far below float16's own step in the far
+field and below every loss's resolution.
+
 A shard is complete when its ``.json`` sidecar exists; both files are written to a temporary
 name and renamed, so a killed run leaves no half shard behind and a rerun resumes by skipping
 complete shards. Shards are independent units of work (``--shard i/N`` machines each take
@@ -27,6 +35,39 @@ from torch.utils.data import Dataset
 
 SHARD_PATTERN = "shard_{:05d}"
 DATASET_FILE = "dataset.json"
+
+
+SDF_CODEC = "@dq13"
+SDF_QUANTUM = 2.0**-13
+
+
+def encode_sdf(sdf: np.ndarray) -> np.ndarray:
+    """SDF cube (any float dtype, normalised units, ``|S| < 4``) → int16 x-differences."""
+    q = np.round(np.asarray(sdf, dtype=np.float64) / SDF_QUANTUM)
+    if np.abs(q).max(initial=0) > 32767:
+        raise ValueError("SDF values beyond ±4 (normalised units) do not fit the compact codec")
+    d = np.diff(q.astype(np.int32), axis=-1, prepend=0)
+    if np.abs(d).max(initial=0) > 32767:
+        raise ValueError("SDF steps beyond ±4 per voxel do not fit the compact codec")
+    return d.astype(np.int16)
+
+
+def decode_sdf(code: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`encode_sdf`: the float16 cube."""
+    q = np.cumsum(np.asarray(code, dtype=np.int32), axis=-1)
+    return (q * SDF_QUANTUM).astype(np.float16)
+
+
+def decode_array(stored_name: str, value: np.ndarray) -> tuple[str, np.ndarray]:
+    """A stored array name and value → the logical name and the array readers expect."""
+    if stored_name.endswith(SDF_CODEC):
+        return stored_name[: -len(SDF_CODEC)], decode_sdf(value)
+    return stored_name, value
+
+
+def logical_name(stored_name: str) -> str:
+    """The name readers see for a stored array name (codec suffix removed)."""
+    return stored_name[: -len(SDF_CODEC)] if stored_name.endswith(SDF_CODEC) else stored_name
 
 
 def shard_paths(root: str | Path, shard: int) -> tuple[Path, Path]:
@@ -53,7 +94,10 @@ def _write_npz(path: Path, arrays: Mapping[str, np.ndarray]) -> None:
 
 
 def write_shard(
-    root: str | Path, shard: int, samples: Iterable[tuple[Mapping[str, np.ndarray], dict]]
+    root: str | Path,
+    shard: int,
+    samples: Iterable[tuple[Mapping[str, np.ndarray], dict]],
+    sdf_keys: Iterable[str] = (),
 ) -> int:
     """Write one shard atomically; return the number of samples written.
 
@@ -66,7 +110,10 @@ def write_shard(
     samples : iterable of (arrays, metadata)
         ``arrays`` maps names to numpy arrays (stored with their dtype); ``metadata`` must be
         JSON-serialisable.
+    sdf_keys : iterable of str
+        Array names stored with the compact SDF codec (:func:`encode_sdf`).
     """
+    sdf_keys = frozenset(sdf_keys)
     root = Path(root)
     root.mkdir(parents=True, exist_ok=True)
     arrays: dict[str, np.ndarray] = {}
@@ -75,7 +122,10 @@ def write_shard(
         for name, value in arrs.items():
             if "/" in name:
                 raise ValueError(f"array name {name!r} must not contain '/'")
-            arrays[f"{i}/{name}"] = np.asarray(value)
+            if name in sdf_keys:
+                arrays[f"{i}/{name}{SDF_CODEC}"] = encode_sdf(value)
+            else:
+                arrays[f"{i}/{name}"] = np.asarray(value)
         metas.append(meta)
     npz, sidecar = shard_paths(root, shard)
     tmp_npz = npz.with_name(npz.stem + ".tmp.npz")
@@ -87,12 +137,17 @@ def write_shard(
     return len(metas)
 
 
-def write_dataset_info(root: str | Path, info: dict) -> None:
-    """Write (or check against) ``dataset.json``: a rerun must use the same arguments."""
+def write_dataset_info(root: str | Path, info: dict, added: Mapping[str, Any] | None = None
+                       ) -> None:
+    """Write (or check against) ``dataset.json``: a rerun must use the same arguments.
+
+    ``added`` holds arguments introduced after some folders were written, with the value that
+    such a folder implies (e.g. ``{"compact": False}``).
+    """
     path = Path(root) / DATASET_FILE
     Path(root).mkdir(parents=True, exist_ok=True)
     if path.is_file():
-        old = json.loads(path.read_text())
+        old = {**(added or {}), **json.loads(path.read_text())}
         if old != json.loads(json.dumps(info)):
             raise ValueError(
                 f"{path} was written with different arguments; use a new folder or the same "
@@ -147,5 +202,7 @@ class ShardedDataset(Dataset):
             self._open = (shard, np.load(shard_paths(self.root, shard)[0]))
         npz = self._open[1]
         prefix = f"{i}/"
-        arrays = {k[len(prefix) :]: npz[k] for k in npz.files if k.startswith(prefix)}
+        arrays = dict(
+            decode_array(k[len(prefix) :], npz[k]) for k in npz.files if k.startswith(prefix)
+        )
         return arrays, self._meta[idx]

@@ -43,6 +43,8 @@ from tqdm import tqdm
 from physgen_ros.data.storage import (
     DATASET_FILE,
     ShardedDataset,
+    decode_array,
+    logical_name,
     shard_is_complete,
     shard_paths,
     write_shard,
@@ -272,13 +274,14 @@ def encode_latents(
             skipped += 1
             continue
         with np.load(npz_path) as npz:
-            names = set(npz.files)
+            stored = {logical_name(k): k for k in npz.files}
             latents: list[dict[str, np.ndarray]] = [{} for _ in metas]
             for key, name in LATENT_KEYS.items():
-                have = [i for i in range(len(metas)) if f"{i}/{key}" in names]
+                have = [i for i in range(len(metas)) if f"{i}/{key}" in stored]
                 if not have:
                     continue
-                grids = [npz[f"{i}/{key}"] for i in have]
+                grids = [decode_array(stored[f"{i}/{key}"], npz[stored[f"{i}/{key}"]])[1]
+                         for i in have]
                 codes = _encode(vae, grids, batch_size, f"{source} shard {shard} {key}", precision)
                 for i, z in zip(have, codes, strict=True):
                     latents[i][name] = z

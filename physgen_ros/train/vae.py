@@ -32,7 +32,7 @@ import torch.nn.functional as F
 from torch import nn
 from torch.utils.data import DataLoader, Dataset, Subset
 
-from physgen_ros.data.storage import ShardedDataset, shard_paths
+from physgen_ros.data.storage import ShardedDataset, logical_name, shard_paths
 from physgen_ros.models.checkpoint import load_checkpoint
 from physgen_ros.models.precision import autocast, check_precision
 from physgen_ros.models.vae import VAE_PRESETS, StructureVAE, VAEConfig
@@ -150,7 +150,7 @@ def _arrays_per_sample(ds: ShardedDataset) -> list[set[str]]:
         per = [set() for _ in samples]
         for key in files:
             idx, _, name = key.partition("/")
-            per[int(idx)].add(name)
+            per[int(idx)].add(logical_name(name))
         names += per
         metas += samples
     if len(names) != len(ds) or any(m != ds.metadata(i) for i, m in enumerate(metas)):
