@@ -17,21 +17,12 @@ from __future__ import annotations
 
 from typing import Any
 
-import cv2
 import numpy as np
 from scipy import ndimage
 
 from physgen_ros.camera import Intrinsics
 from physgen_ros.grid import GridPlacement
-
-
-def _hull_mask(mask: np.ndarray) -> np.ndarray:
-    """Filled convex hull of a binary mask."""
-    pts = cv2.findNonZero(mask.astype(np.uint8))
-    hull = np.zeros(mask.shape, np.uint8)
-    if pts is not None:
-        cv2.fillConvexPoly(hull, cv2.convexHull(pts), 1)
-    return hull.astype(bool)
+from physgen_ros.lifted import LIFTED_CHANNELS, hull_mask, lifted_evidence
 
 
 def occupancy_to_sdf(occupied: np.ndarray) -> np.ndarray:
@@ -90,19 +81,14 @@ def geometric_baseline(
     if z_c <= 0:
         raise ValueError("contacts/fingertips are behind the camera")
 
-    # 1. viewing cone of M_o, extended into the hand-hidden part of its hull
-    cone = mo | (mh & _hull_mask(mo))
+    # 1. viewing cone of M_o, extended into the hand-hidden part of its hull (the lifted
+    #    evidence the model is conditioned on)
+    lifted = lifted_evidence(mo, mh, intrinsics, placement).reshape(len(LIFTED_CHANNELS), -1)
+    candidate = lifted[0] + lifted[1] > 0
     pts = placement.metric_points().reshape(-1, 3)
-    in_front = pts[:, 2] > 1e-3
-    uv = np.zeros((len(pts), 2))
-    uv[in_front] = intrinsics.project(pts[in_front])
-    u, v = np.round(uv[:, 0]).astype(int), np.round(uv[:, 1]).astype(int)
-    inside_img = in_front & (u >= 0) & (u < intrinsics.width) & (v >= 0) & (v < intrinsics.height)
-    candidate = np.zeros(len(pts), bool)
-    candidate[inside_img] = cone[v[inside_img], u[inside_img]]
 
     # 2. depth prior: as deep as the silhouette is wide, around the anchor depth
-    rows, cols = np.nonzero(cone)
+    rows, cols = np.nonzero(mo | (mh & hull_mask(mo)))
     width_m = max(cols.max() - cols.min() + 1, rows.max() - rows.min() + 1) / intrinsics.fx * z_c
     candidate &= np.abs(pts[:, 2] - z_c) <= 0.5 * depth_ratio * width_m
 

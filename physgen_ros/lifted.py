@@ -1,0 +1,118 @@
+"""Lifted mask evidence: what the image says about every voxel of a grid placement.
+
+The flow model sees the image as 2D tokens and would have to learn where each pixel's ray
+runs through the camera-aligned grid. The placement and the intrinsics give that exactly:
+project every voxel centre into the image and read the masks there. Four channels on the
+same ``(R, R, R)`` lattice (``[z, y, x]``) as the hand SDF and the touch tensor, each 0 or 1:
+
+- ``visible`` — the ray through the voxel hits a visible object pixel (M_o): the object may
+  be there (its viewing cone);
+- ``hidden`` — the ray hits a hand pixel inside the convex hull of M_o: the object may be
+  there, behind the fingers;
+- ``free`` — the ray hits a pixel that is neither object nor hand: nothing of the object lies
+  anywhere along it (seen free space);
+- ``outside`` — the voxel projects outside the image, or lies at or behind the camera: no
+  evidence either way.
+
+A voxel whose ray hits the hand outside the hull of M_o has all four at 0 (the hand hides
+what is behind it, and nothing suggests the object is there). Pixels are read at the voxel
+centre's projection, rounded to the nearest pixel (the same lookup as the geometric
+baseline's cone, which is channels ``visible | hidden`` of this volume).
+
+One function serves the geometric baseline, the data engine and training (from a sample's
+stored masks, intrinsics and placement), and the live node and replay (through
+``pipeline.Reconstructor``, from the masks, camera_info and the placement it already has).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import cv2
+import numpy as np
+
+from physgen_ros.camera import Intrinsics
+from physgen_ros.grid import GridPlacement
+
+LIFTED_CHANNELS = ("visible", "hidden", "free", "outside")
+# in front of the camera: the same 1 mm as the baseline used
+MIN_DEPTH_M = 1e-3
+
+
+def hull_mask(mask: Any) -> np.ndarray:
+    """Filled convex hull of a binary ``(H, W)`` mask (all False for an empty mask)."""
+    m = np.asarray(mask).astype(np.uint8)
+    pts = cv2.findNonZero(m)
+    hull = np.zeros(m.shape, np.uint8)
+    if pts is not None:
+        cv2.fillConvexPoly(hull, cv2.convexHull(pts), 1)
+    return hull.astype(bool)
+
+
+def voxel_pixels(intrinsics: Intrinsics, placement: GridPlacement) -> tuple[np.ndarray, ...]:
+    """Nearest pixel of every voxel centre.
+
+    Returns
+    -------
+    rows, cols : (R³,) int
+        Pixel row and column of each voxel (``[z, y, x]`` order, flattened); meaningful only
+        where ``inside``.
+    inside : (R³,) bool
+        The voxel is in front of the camera and projects into the image.
+    """
+    pts = placement.metric_points().reshape(-1, 3)
+    in_front = pts[:, 2] > MIN_DEPTH_M
+    uv = np.zeros((len(pts), 2))
+    uv[in_front] = intrinsics.project(pts[in_front])
+    cols, rows = np.round(uv[:, 0]).astype(np.int64), np.round(uv[:, 1]).astype(np.int64)
+    inside = (
+        in_front
+        & (cols >= 0)
+        & (cols < intrinsics.width)
+        & (rows >= 0)
+        & (rows < intrinsics.height)
+    )
+    return np.where(inside, rows, 0), np.where(inside, cols, 0), inside
+
+
+def lifted_evidence(
+    object_mask: Any, hand_mask: Any | None, intrinsics: Intrinsics, placement: GridPlacement
+) -> np.ndarray:
+    """The lifted mask evidence of one view (module docstring).
+
+    Parameters
+    ----------
+    object_mask : (H, W) array_like
+        Visible object pixels M_o (non-zero = object).
+    hand_mask : (H, W) array_like or None
+        Hand / occluder pixels M_h; pixels also in M_o count as object. None: no hand (a
+        clean render).
+    intrinsics : Intrinsics
+        Of the (rectified) image the masks belong to.
+    placement : GridPlacement
+        The grid, in the camera frame [m].
+
+    Returns
+    -------
+    (4, R, R, R) float32
+        Channels :data:`LIFTED_CHANNELS`, values in {0, 1}, ``[z, y, x]``.
+    """
+    mo = np.asarray(object_mask) > 0
+    shape = (intrinsics.height, intrinsics.width)
+    if mo.shape != shape:
+        raise ValueError(f"object mask is {mo.shape[::-1]}, the intrinsics say {shape[::-1]}")
+    mh = np.zeros_like(mo) if hand_mask is None else np.asarray(hand_mask) > 0
+    if mh.shape != shape:
+        raise ValueError(f"hand mask is {mh.shape[::-1]}, the intrinsics say {shape[::-1]}")
+    mh &= ~mo
+    # pixel classes: 0 free, 1 visible object, 2 hidden by the hand inside the object's hull,
+    # 3 hand elsewhere (no channel)
+    pixel_class = np.zeros(shape, np.uint8)
+    pixel_class[mh] = 3
+    pixel_class[mh & hull_mask(mo)] = 2
+    pixel_class[mo] = 1
+    rows, cols, inside = voxel_pixels(intrinsics, placement)
+    cls = np.where(inside, pixel_class[rows, cols], 255)
+    res = placement.resolution
+    out = np.stack([cls == 1, cls == 2, cls == 0, ~inside]).astype(np.float32)
+    return out.reshape(len(LIFTED_CHANNELS), res, res, res)

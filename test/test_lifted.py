@@ -1,0 +1,106 @@
+"""Lifted mask evidence against closed forms: a sphere's silhouette cone, a voxel behind the
+hand, voxels outside the image."""
+
+import numpy as np
+import pytest
+
+from physgen_ros.camera import Intrinsics
+from physgen_ros.grid import GridPlacement
+from physgen_ros.lifted import LIFTED_CHANNELS, lifted_evidence
+
+INTR = Intrinsics.from_fov(160, 120, 60.0)
+CENTRE = np.array([0.01, -0.005, 0.4])
+RADIUS = 0.05
+
+
+def _sphere_mask(intr: Intrinsics, centre: np.ndarray, radius: float) -> np.ndarray:
+    """Pixels whose ray through the pixel centre meets the sphere (closed form)."""
+    rays = intr.pixel_rays()
+    d = rays / np.linalg.norm(rays, axis=-1, keepdims=True)
+    along = d @ centre
+    return np.linalg.norm(centre) ** 2 - along**2 <= radius**2
+
+
+def _cone_angle(points: np.ndarray) -> np.ndarray:
+    """Angle between each point's ray and the ray to the sphere centre [rad]."""
+    c = CENTRE / np.linalg.norm(CENTRE)
+    p = points / np.linalg.norm(points, axis=-1, keepdims=True)
+    return np.arccos(np.clip(p @ c, -1.0, 1.0))
+
+
+def test_a_spheres_silhouette_lifts_to_its_viewing_cone():
+    placement = GridPlacement(CENTRE, 0.08, np.eye(3), 32)
+    lifted = lifted_evidence(_sphere_mask(INTR, CENTRE, RADIUS), None, INTR, placement)
+    assert lifted.shape == (4, 32, 32, 32) and lifted.dtype == np.float32
+    pts = placement.metric_points()
+    half_angle = np.arcsin(RADIUS / np.linalg.norm(CENTRE))
+    angle = _cone_angle(pts)
+    # away from the cone's boundary by more than a pixel's angle (nearest-pixel lookup)
+    pixel = 1.0 / INTR.fx
+    inside_cone, outside_cone = angle < half_angle - pixel, angle > half_angle + pixel
+    assert inside_cone.sum() > 1000 and outside_cone.sum() > 1000
+    visible, hidden, free, outside = lifted
+    assert (visible[inside_cone] == 1).all() and (visible[outside_cone] == 0).all()
+    assert (free[inside_cone] == 0).all() and (free[outside_cone] == 1).all()
+    assert (hidden == 0).all() and (outside == 0).all()  # no hand; the grid is in view
+    # the cone is a cone, not a sphere: the whole depth column behind a visible pixel
+    assert visible[:, 16, 16].all()
+
+
+def test_a_voxel_behind_the_hand_is_hidden_and_one_outside_the_hull_has_no_evidence():
+    placement = GridPlacement(CENTRE, 0.08, np.eye(3), 32)
+    sphere = _sphere_mask(INTR, CENTRE, RADIUS)
+    u0, v0 = INTR.project(CENTRE)
+    hand = np.zeros_like(sphere)
+    hand[:, int(u0) - 3 : int(u0) + 4] = True  # a finger across the sphere, top to bottom
+    mo = sphere & ~hand
+    lifted = lifted_evidence(mo, hand, INTR, placement)
+
+    def at(point: np.ndarray) -> np.ndarray:
+        idx = np.round(placement.metric_to_index(point[None])[0]).astype(int)
+        return lifted[:, idx[2], idx[1], idx[0]]
+
+    # the sphere centre's ray runs through the band, inside the hull of what is visible
+    behind = CENTRE + np.array([0.0, 0.0, 0.03])
+    assert at(behind).tolist() == [0, 1, 0, 0]
+    # in the band below the sphere: hand outside the hull of M_o, no channel
+    below = CENTRE + np.array([0.0, 0.07, 0.0])
+    assert at(below).tolist() == [0, 0, 0, 0]
+    left = CENTRE + np.array([-0.03, 0.0, 0.0])  # left of the band, on the sphere
+    assert at(left).tolist() == [1, 0, 0, 0]
+    assert at(CENTRE + np.array([-0.07, 0.0, 0.0])).tolist() == [0, 0, 1, 0]
+    # the hand's own pixels never count as object, even where a mask says both
+    both = lifted_evidence(sphere, hand, INTR, placement)
+    assert np.array_equal(both[0], lifted_evidence(sphere, None, INTR, placement)[0])
+    assert (lifted.sum(0) <= 1).all()
+
+
+def test_voxels_outside_the_image_or_behind_the_camera_are_outside():
+    # a grid from 0.1 m behind the camera to 0.5 m in front, 1.2 m wide: much of it is out
+    placement = GridPlacement(np.array([0.0, 0.0, 0.2]), 0.3, np.eye(3), 24)
+    mo = np.zeros((INTR.height, INTR.width), bool)
+    mo[50:70, 70:90] = True
+    lifted = lifted_evidence(mo, None, INTR, placement)
+    pts = placement.metric_points()
+    z = pts[..., 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = INTR.fx * pts[..., 0] / z + INTR.cx
+        v = INTR.fy * pts[..., 1] / z + INTR.cy
+    margin = 1.0  # pixels, for the rounding at the image border
+    in_view = (z > 1e-3) & (u > -0.5 + margin) & (u < INTR.width - 0.5 - margin)
+    in_view &= (v > -0.5 + margin) & (v < INTR.height - 0.5 - margin)
+    out_view = (z <= 1e-3) | (u < -0.5 - margin) | (u > INTR.width - 0.5 + margin)
+    out_view |= (v < -0.5 - margin) | (v > INTR.height - 0.5 + margin)
+    assert (lifted[3][out_view] == 1).all() and (lifted[3][in_view] == 0).all()
+    assert (lifted[:3].sum(0)[in_view] == 1).all() and (lifted[:3][:, out_view] == 0).all()
+    assert (z <= 0).sum() > 0 and (lifted[3][z <= 0] == 1).all()
+
+
+def test_bad_masks_are_refused():
+    placement = GridPlacement(CENTRE, 0.08, np.eye(3), 16)
+    good = np.zeros((INTR.height, INTR.width), bool)
+    with pytest.raises(ValueError, match="object mask"):
+        lifted_evidence(np.zeros((10, 10)), None, INTR, placement)
+    with pytest.raises(ValueError, match="hand mask"):
+        lifted_evidence(good, np.zeros((10, 10)), INTR, placement)
+    assert len(LIFTED_CHANNELS) == 4
