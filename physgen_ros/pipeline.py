@@ -8,8 +8,9 @@ Steps (paper: "Real-world Dataset" for the placement, "Physical guidance at infe
 3. place the grid from the masks (``grid.placement_from_masks``): the scene's image extent
    (hand ∪ object) back-projected at the fingertip depth, centred in x–y, the fingertip
    centroid centred in z;
-4. the conditioning canvas, hand SDF, hand latent and touch tensor, with the functions the
-   data engine uses (``conditioning``, ``HandModel.posed_sdf``, ``touch.touch_tensor``);
+4. the conditioning canvas, hand SDF, hand latent, touch tensor and (models with the lifted
+   stream) the lifted mask evidence, with the functions the data engine uses
+   (``conditioning``, ``HandModel.posed_sdf``, ``touch.touch_tensor``, ``lifted``);
 5. guided sampling (``sampler.sample``, best of K seeds), decoding, marching cubes;
 6. the mesh in metres in the camera frame, its pose, and the physical residuals.
 
@@ -39,6 +40,7 @@ from physgen_ros.grid import DEFAULT_PADDING_VOXELS, GridPlacement, placement_fr
 from physgen_ros.hand import HandModel
 from physgen_ros.hand_mount import check_transform
 from physgen_ros.hand_refine import HandPoseRefiner
+from physgen_ros.lifted import lifted_evidence
 from physgen_ros.models.flow import FlowTransformer
 from physgen_ros.models.precision import autocast
 from physgen_ros.models.vae import StructureVAE
@@ -112,6 +114,7 @@ class Reconstruction:
     contact_points: np.ndarray
     camera_T_root: np.ndarray | None = None  # as used for the residuals (refined if refined)
     hand_refinement: dict | None = None  # HandPoseRefiner.report() when refinement ran
+    lifted: np.ndarray | None = None  # (4, R, R, R) uint8 lifted evidence, for lifted models
 
     @property
     def quaternion(self) -> np.ndarray:
@@ -284,6 +287,12 @@ class Reconstructor:
         cond_images = build_conditioning(
             rgb, obj_mask, hand_mask & ~obj_mask, box_px, self.flow.cfg.image.canvas
         )
+        # the function the data engine and training call on a stored sample's masks
+        lifted = (
+            lifted_evidence(obj_mask, hand_mask, obs.intrinsics, placement)
+            if self.flow.cfg.lifted
+            else None
+        )
         hand_sdf = self.hand.posed_sdf_numpy(q, placement, camera_T_root)
         contacts = self._contacts(obs, link_tfs)
         used_touch = len(contacts) > 0 and bool(placement.contains(contacts).any())
@@ -304,6 +313,7 @@ class Reconstructor:
                 torch.from_numpy(cond_images.hand_mask)[None, None],
                 hand_latent,
                 None if touch is None else torch.from_numpy(touch)[None],
+                None if lifted is None else torch.from_numpy(lifted)[None],
             )
         targets = PhysicsTargets(
             hand_sdf=hs,
@@ -361,6 +371,7 @@ class Reconstructor:
             contact_points=contacts,
             camera_T_root=camera_T_root,
             hand_refinement=result.refine,
+            lifted=None if lifted is None else lifted.astype(np.uint8),
         )
 
     def _contacts(self, obs: Observation, link_tfs: dict) -> np.ndarray:

@@ -218,3 +218,21 @@ def test_principal_pose_of_a_rotated_box_is_its_axes():
     # each column is ± the box's own axis, in a right-handed frame
     np.testing.assert_allclose(np.abs(axes.T @ rot[:3, :3]), np.eye(3), atol=1e-9)
     assert np.linalg.det(axes) == pytest.approx(1.0)
+
+
+def test_lifted_models_get_the_data_engines_lifted_evidence(setup):
+    # one code path: the live node and replay reconstruct through Reconstructor, training
+    # reads stored samples through train.flow.sample_lifted_evidence; for the same masks,
+    # intrinsics and placement they must give the same volume
+    from physgen_ros.train.flow import sample_lifted_evidence
+
+    rec, obs, (arrays, meta) = setup
+    lifted_flow = FlowTransformer(replace(flow_tiny(), lifted=True))
+    lifted_rec = Reconstructor(rec.vae, lifted_flow, rec.hand, rec.sensors, rec.cfg)
+    r = lifted_rec.reconstruct(obs)
+    assert r.lifted is not None and r.lifted.shape == (4, 64, 64, 64)
+    engine = sample_lifted_evidence(arrays, meta, r.placement)
+    np.testing.assert_array_equal(r.lifted, engine.astype(np.uint8))
+    # the visible cone and the seen-free space are both there, and channels exclude each other
+    assert r.lifted[0].sum() > 0 and r.lifted[2].sum() > 0 and r.lifted.sum(0).max() == 1
+    assert rec.reconstruct(obs).lifted is None  # the paper's model has no lifted stream

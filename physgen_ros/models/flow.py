@@ -11,6 +11,13 @@ linearly embedded, given fixed 3D sin-cos positions, and run through blocks of
     → cross-attention to hand/touch tokens (same form; skipped when there are none)
     → adaLN-zero MLP (tanh GELU),
 
+with, when ``lifted`` is on (beyond the paper; ``physgen_ros.lifted``), the lifted mask
+evidence ``(N, 4, 64, 64, 64)`` encoded by a small 3D CNN down to the latent lattice,
+patchified like the latents and added to the input tokens through a zero-initialised linear.
+Choice: an additive, voxel-aligned stream rather than a third cross-attention — each latent
+token is told what the image says about its own voxels, at the cost of two strided convs
+per observation (no attention FLOPs per sampler step). ``lifted: false`` is the paper's model.
+
 then a parameter-free LayerNorm and a zero-initialised linear back to patches. Modulation is
 from the timestep only: τ = α·t (α = 1000) → 256-dim sinusoid → MLP. At init the output is
 exactly zero, and the hand/touch branch (zero output projection) contributes nothing, so an
@@ -31,7 +38,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from physgen_ros.models.hand_touch import HandTouchConfig, HandTouchEncoder
+from physgen_ros.models.hand_touch import HandTouchConfig, HandTouchEncoder, TouchEncoder
 from physgen_ros.models.image_encoder import ImageEncoder, ImageEncoderConfig
 from physgen_ros.models.layers import (
     CrossAttention,
@@ -60,6 +67,9 @@ class FlowConfig:
     qk_norm: bool = True
     time_scale: float = 1000.0
     time_embed_dim: int = 256
+    lifted: bool = False  # the lifted mask-evidence stream (module docstring); off = paper
+    lifted_channels: int = 16
+    lifted_resolution: int = 64
     image: ImageEncoderConfig = field(default_factory=ImageEncoderConfig)
     hand: HandTouchConfig = field(default_factory=HandTouchConfig)
 
@@ -150,12 +160,15 @@ class FlowCondition:
 
     ``image`` ``(N, L_i, C_i)`` tokens and ``image_bias`` ``(N, L_i)`` additive logit bias
     (log of the visible fraction, 0 for global and mask tokens); ``hand`` ``(N, L_h, C_h)``
-    tokens or ``None`` (no hand input: that cross-attention is skipped).
+    tokens or ``None`` (no hand input: that cross-attention is skipped); ``lifted``
+    ``(N, L, W)`` lifted-evidence tokens or ``None``. The lifted evidence comes from the masks,
+    so it is dropped and nulled with the image.
     """
 
     image: torch.Tensor
     image_bias: torch.Tensor
     hand: torch.Tensor | None = None
+    lifted: torch.Tensor | None = None  # (N, L, W) tokens added to the latent tokens
 
     @property
     def batch(self) -> int:
@@ -172,7 +185,10 @@ def null_condition(cond: FlowCondition, keep_hand: bool = False) -> FlowConditio
     hand = cond.hand
     if hand is not None and not keep_hand:
         hand = torch.zeros_like(hand)
-    return FlowCondition(torch.zeros_like(cond.image), torch.zeros_like(cond.image_bias), hand)
+    lifted = None if cond.lifted is None else torch.zeros_like(cond.lifted)
+    return FlowCondition(
+        torch.zeros_like(cond.image), torch.zeros_like(cond.image_bias), hand, lifted
+    )
 
 
 def drop_condition(
@@ -186,17 +202,21 @@ def drop_condition(
     hand = cond.hand
     if hand is not None and not keep_hand:
         hand = torch.where(drop[:, None, None], 0.0, hand)
+    lifted = None if cond.lifted is None else torch.where(drop[:, None, None], 0.0, cond.lifted)
     return FlowCondition(torch.where(drop[:, None, None], 0.0, cond.image),
-                         torch.where(drop[:, None], 0.0, cond.image_bias), hand)
+                         torch.where(drop[:, None], 0.0, cond.image_bias), hand, lifted)
 
 
 def cat_conditions(a: FlowCondition, b: FlowCondition) -> FlowCondition:
     """Stack two conditions along the batch (for one cond + uncond forward)."""
-    if (a.hand is None) != (b.hand is None):
-        raise ValueError("cannot stack a condition with hand tokens and one without")
+    if (a.hand is None) != (b.hand is None) or (a.lifted is None) != (b.lifted is None):
+        raise ValueError(
+            "cannot stack a condition with hand tokens (or lifted tokens) and one without"
+        )
     hand = None if a.hand is None else torch.cat([a.hand, b.hand])
+    lifted = None if a.lifted is None else torch.cat([a.lifted, b.lifted])
     return FlowCondition(torch.cat([a.image, b.image]), torch.cat([a.image_bias, b.image_bias]),
-                         hand)
+                         hand, lifted)
 
 
 class TimestepEmbedder(nn.Module):
@@ -213,6 +233,41 @@ class TimestepEmbedder(nn.Module):
         freqs = torch.exp(-math.log(10000.0) * torch.arange(half, device=t.device) / half)
         args = (self.scale * t.float())[:, None] * freqs[None]  # (N, half)
         return self.mlp(torch.cat([torch.cos(args), torch.sin(args)], dim=1))  # (N, width)
+
+
+class LiftedEncoder(nn.Module):
+    """Lifted evidence ``(N, 4, R, R, R)`` → tokens ``(N, L, width)`` on the latent-token lattice.
+
+    Strided 3D convs down to the latent resolution (``TouchEncoder``'s form), patchified like
+    the latents, then a zero-initialised linear: at init the tokens are exactly zero.
+    """
+
+    def __init__(self, cfg: FlowConfig, in_channels: int = 4) -> None:
+        super().__init__()
+        down = cfg.lifted_resolution // cfg.latent_resolution
+        if cfg.lifted_resolution % cfg.latent_resolution or down & (down - 1):
+            raise ValueError(
+                f"lifted_resolution {cfg.lifted_resolution} must be a power-of-two multiple of "
+                f"the latent resolution {cfg.latent_resolution}"
+            )
+        self.cfg = cfg
+        self.in_channels = in_channels
+        self.body = TouchEncoder(in_channels, cfg.lifted_channels, down)
+        self.proj = nn.Linear(cfg.lifted_channels * cfg.patch_size**3, cfg.width)
+
+    def init_weights(self) -> None:
+        nn.init.zeros_(self.proj.weight)
+        nn.init.zeros_(self.proj.bias)
+
+    def forward(self, lifted: torch.Tensor) -> torch.Tensor:
+        r = self.cfg.lifted_resolution
+        if lifted.ndim != 5 or tuple(lifted.shape[1:]) != (self.in_channels, r, r, r):
+            raise ValueError(
+                f"lifted evidence must be (N, {self.in_channels}, {r}, {r}, {r}), got "
+                f"{tuple(lifted.shape)}"
+            )
+        feats = self.body(lifted)  # (N, c, r', r', r')
+        return self.proj(patchify_3d(feats, self.cfg.patch_size))  # (N, L, W)
 
 
 class FlowBlock(nn.Module):
@@ -263,6 +318,7 @@ class FlowTransformer(nn.Module):
             if cfg.hand.enabled
             else None
         )
+        self.lifted_encoder = LiftedEncoder(cfg) if cfg.lifted else None
         hand_dim = cfg.hand.width if cfg.hand.enabled else None
         patch_dim = cfg.latent_channels * cfg.patch_size**3
         self.grid = cfg.latent_resolution // cfg.patch_size
@@ -303,6 +359,8 @@ class FlowTransformer(nn.Module):
         nn.init.zeros_(self.out_layer.bias)
         if self.hand_encoder is not None:
             self.hand_encoder.init_weights()
+        if self.lifted_encoder is not None:
+            self.lifted_encoder.init_weights()
 
     def encode(
         self,
@@ -311,6 +369,7 @@ class FlowTransformer(nn.Module):
         hand_mask: torch.Tensor | None = None,
         hand_latent: torch.Tensor | None = None,
         touch: torch.Tensor | None = None,
+        lifted: torch.Tensor | None = None,
     ) -> FlowCondition:
         """Raw conditions → :class:`FlowCondition` (run once per observation).
 
@@ -318,7 +377,8 @@ class FlowTransformer(nn.Module):
         x_{0,h} ``(N, 8, 16, 16, 16)``; ``touch`` T = [C, D] ``(N, 2, 64, 64, 64)``. Streams a
         config disables (vision-only, no-touch) ignore their inputs, so one data pipeline
         serves every ablation; ``hand_latent=None`` skips the hand stream, ``touch=None`` uses
-        x_{0,h} alone.
+        x_{0,h} alone. ``lifted`` ``(N, 4, 64, 64, 64)`` (``physgen_ros.lifted``) is required by
+        a model with the lifted stream and ignored by one without.
         """
         tokens, bias = self.image_encoder(image, object_mask, hand_mask)  # (N, Li, Ci), (N, Li)
         hand = None
@@ -327,7 +387,14 @@ class FlowTransformer(nn.Module):
                 raise ValueError(f"hand_latent batch {hand_latent.shape[0]} != image batch "
                                  f"{image.shape[0]}")
             hand = self.hand_encoder(hand_latent, touch)  # (N, Lh, Ch)
-        return FlowCondition(tokens, bias, hand)
+        lifted_tokens = None
+        if self.lifted_encoder is not None:
+            if lifted is None:
+                raise ValueError("this model has the lifted-evidence stream: pass lifted")
+            if lifted.shape[0] != image.shape[0]:
+                raise ValueError(f"lifted batch {lifted.shape[0]} != image batch {image.shape[0]}")
+            lifted_tokens = self.lifted_encoder(lifted.to(image.dtype))  # (N, L, W)
+        return FlowCondition(tokens, bias, hand, lifted_tokens)
 
     def _check(self, x_t: torch.Tensor, t: torch.Tensor | float, cond: FlowCondition
                ) -> torch.Tensor:
@@ -346,6 +413,11 @@ class FlowTransformer(nn.Module):
         if cond.hand is not None and (self.hand_encoder is None or cond.hand.shape[0] != n):
             raise ValueError("hand tokens given to a model without a hand stream, or with a "
                              "different batch")
+        if cond.lifted is not None and tuple(cond.lifted.shape) != (
+            n, self.cfg.num_tokens, self.cfg.width
+        ):
+            raise ValueError(f"lifted tokens {tuple(cond.lifted.shape)} do not fit "
+                             f"({n}, {self.cfg.num_tokens}, {self.cfg.width})")
         return t
 
     def velocity(self, x_t: torch.Tensor, t: torch.Tensor | float, cond: FlowCondition
@@ -353,6 +425,8 @@ class FlowTransformer(nn.Module):
         """v̂ = f_θ(x_t, α·t; cond), ``(N, 8, 16, 16, 16)``; ``t`` ∈ [0, 1] (1 = noise)."""
         t = self._check(x_t, t, cond)
         h = self.input_layer(patchify_3d(x_t, self.cfg.patch_size)) + self.pos  # (N, L, W)
+        if cond.lifted is not None:
+            h = h + cond.lifted.to(h.dtype)
         temb = self.time_embed(t)  # (N, W)
         image_mask = key_bias_mask(cond.image_bias)  # (N, 1, 1, Li)
         for block in self.blocks:
@@ -389,14 +463,15 @@ def guided_velocity(
 def load_image_stream_state(model: FlowTransformer, state: dict[str, torch.Tensor]) -> None:
     """Load an image-only (vision-only or pretrain) state dict into a model with a hand stream.
 
-    Only the hand stream's parameters may be missing (they keep their zero/identity init,
-    so the loaded model computes exactly what the pretrained one did); anything else
-    missing or unexpected raises ValueError.
+    Only the hand stream's parameters (and the lifted stream's, for a model without one) may
+    be missing: they keep their zero/identity init, so the loaded model computes exactly what
+    the pretrained one did; anything else missing or unexpected raises ValueError.
     """
     result = model.load_state_dict(state, strict=False)
 
     def is_hand(k: str) -> bool:
-        return k.startswith("hand_encoder.") or ".hand_attn." in k or ".hand_norm." in k
+        return (k.startswith(("hand_encoder.", "lifted_encoder."))
+                or ".hand_attn." in k or ".hand_norm." in k)
 
     bad_missing = [k for k in result.missing_keys if not is_hand(k)]
     if bad_missing or result.unexpected_keys:

@@ -55,8 +55,10 @@ import torch.nn.functional as F
 from torch import nn
 from torch.utils.data import Dataset
 
+from physgen_ros.camera import Intrinsics
 from physgen_ros.data.storage import ShardedDataset
 from physgen_ros.grid import GridPlacement
+from physgen_ros.lifted import lifted_evidence
 from physgen_ros.models.checkpoint import load_checkpoint
 from physgen_ros.models.flow import (
     FLOW_PRESETS,
@@ -152,6 +154,8 @@ class FlowModelSpec:
     depth: int | None = None
     heads: int | None = None
     mlp_ratio: float | None = None
+    lifted: bool | None = None  # the lifted mask-evidence stream (beyond the paper)
+    lifted_channels: int | None = None
     image: ImageStreamSpec = field(default_factory=ImageStreamSpec)
     hand: HandStreamSpec = field(default_factory=HandStreamSpec)
 
@@ -169,6 +173,7 @@ class FlowModelSpec:
             cfg,
             latent_channels=latent_channels,
             latent_resolution=vae_resolution // 4,
+            lifted_resolution=vae_resolution,
             image=_replace_set(base.image, self.image),
             hand=dataclasses.replace(
                 _replace_set(base.hand, self.hand), touch_resolution=vae_resolution
@@ -322,7 +327,10 @@ class FlowExamples(Dataset):
     ``image`` ``(3, W, W)`` in [0, 1] (I in pretraining, I_o = I ⊙ M_o in finetuning);
     ``object_mask``, ``hand_mask`` ``(1, W, W)``; and in finetuning ``hand_latent``
     ``(C, r, r, r)``, ``touch`` T = [C, D] ``(2, R, R, R)`` on the sample's placement at the
-    VAE resolution R, and (``hand_sdf=True``) ``hand_sdf`` ``(1, R, R, R)``.
+    VAE resolution R, and (``hand_sdf=True``) ``hand_sdf`` ``(1, R, R, R)``; with
+    ``lifted=True`` (both stages) ``lifted`` ``(4, R, R, R)``, the lifted mask evidence of the
+    sample's raw masks, intrinsics and placement (``physgen_ros.lifted``, the function the
+    live path calls).
 
     Parameters
     ----------
@@ -347,6 +355,7 @@ class FlowExamples(Dataset):
         canvas: int,
         hand_sdf: bool = True,
         masks: bool = True,
+        lifted: bool = False,
     ) -> None:
         if not roots:
             raise ValueError("no dataset folders given")
@@ -355,7 +364,7 @@ class FlowExamples(Dataset):
         if stage not in STAGES:
             raise ValueError(f"stage must be one of {STAGES}, got {stage!r}")
         self.stage, self.resolution, self.canvas = stage, int(resolution), int(canvas)
-        self.with_hand_sdf, self.masks = bool(hand_sdf), bool(masks)
+        self.with_hand_sdf, self.masks, self.lifted = bool(hand_sdf), bool(masks), bool(lifted)
         self.sets = [ShardedDataset(r) for r in roots]
         self.latents = [
             check_latents(lr, ds, vae_id) for lr, ds in zip(latent_roots, self.sets, strict=True)
@@ -390,18 +399,29 @@ class FlowExamples(Dataset):
         if self.masks or self.stage == "finetune":
             out["object_mask"] = _pool_to(m_o, self.canvas, where)
             out["hand_mask"] = _pool_to(m_h, self.canvas, where)
+        placement = GridPlacement.from_dict({**meta["placement"], "resolution": self.resolution})
+        if self.lifted:
+            out["lifted"] = torch.from_numpy(sample_lifted_evidence(arrays, meta, placement))
         if self.stage == "finetune":
             if "hand_latent" not in lat:
                 raise ValueError(f"{where}: no hand latent (a grasp sample without hand_sdf?)")
             out["hand_latent"] = torch.from_numpy(lat["hand_latent"].astype(np.float32))
-            placement = GridPlacement.from_dict(
-                {**meta["placement"], "resolution": self.resolution}
-            )
             out["touch"] = torch.from_numpy(touch_tensor(arrays["contact_points"], placement))
             if self.with_hand_sdf:
                 sdf = torch.from_numpy(arrays["hand_sdf"].astype(np.float32))[None]
                 out["hand_sdf"] = _pool_to(sdf, self.resolution, where)
         return out
+
+
+def sample_lifted_evidence(
+    arrays: dict[str, np.ndarray], meta: dict, placement: GridPlacement
+) -> np.ndarray:
+    """The lifted evidence of a stored sample (raw masks, intrinsics; ``placement`` at the
+    resolution wanted): the same :func:`~physgen_ros.lifted.lifted_evidence` call as the
+    live path's."""
+    return lifted_evidence(
+        arrays["object_mask"], arrays.get("hand_mask"), Intrinsics(**meta["intrinsics"]), placement
+    )
 
 
 # ---------------------------------------------------------------------------- objective
@@ -458,6 +478,7 @@ class FlowObjective(nn.Module):
                 batch.get("hand_mask"),
                 batch.get("hand_latent"),
                 batch.get("touch"),
+                batch.get("lifted"),
             )
         keep = torch.ones_like(t)
         if self.training and cfg.p_uncond > 0.0:
@@ -519,6 +540,9 @@ def build_flow_model(cfg: FlowTrainConfig, vae: StructureVAE) -> FlowTransformer
     if cfg.init_from is not None:
         init, _ = load_checkpoint(cfg.init_from, expected_kind="flow_transformer")
         mine, theirs = dataclasses.replace(model.cfg, hand=init.cfg.hand), init.cfg
+        if not theirs.lifted:  # a lifted stream may start (zero-initialised) on such a model
+            mine = dataclasses.replace(mine, lifted=False, lifted_channels=theirs.lifted_channels,
+                                       lifted_resolution=theirs.lifted_resolution)
         if mine != theirs:
             raise ValueError(
                 f"init_from {cfg.init_from}: its model config differs from this one outside "
@@ -560,6 +584,7 @@ def train_flow(cfg: FlowTrainConfig, dist_info: DistInfo) -> tuple[FitResult, di
             model.cfg.image.canvas,
             need_hand_sdf,
             cfg.pretrain_masks,
+            model.cfg.lifted,
         )
 
     train_set = examples(cfg.data.train, cfg.data.train_latents)

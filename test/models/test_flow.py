@@ -142,6 +142,38 @@ def test_image_only_checkpoint_loads_into_a_hand_model_unchanged():
         load_image_stream_state(finetune, bad)
 
 
+def _lifted(n=N, seed=5):
+    g = torch.Generator().manual_seed(seed)
+    cls = torch.randint(0, 5, (n, 1, 64, 64, 64), generator=g)
+    return torch.cat([(cls == k).float() for k in range(4)], dim=1)  # one-hot or none
+
+
+def test_the_lifted_stream_leaves_the_paper_model_unchanged_at_init():
+    paper = _wake(_model(seed=1), seed=4, hand=True)
+    lifted = _model(replace(flow_tiny(), lifted=True), seed=2)
+    load_image_stream_state(lifted, paper.state_dict())  # the lifted encoder keeps its init
+    inputs = _inputs(paper.cfg)
+    x_t, t = _x_t()
+    v_paper = paper(x_t, t, paper.encode(**inputs))
+    cond = lifted.encode(**inputs, lifted=_lifted())
+    assert cond.lifted.shape == (N, lifted.cfg.num_tokens, lifted.cfg.width)
+    assert torch.equal(lifted(x_t, t, cond), v_paper)
+    # ... and is connected: a trained projection changes the output, per sample
+    with torch.no_grad():
+        lifted.lifted_encoder.proj.weight.normal_(std=0.05)
+    v = lifted(x_t, t, lifted.encode(**inputs, lifted=_lifted()))
+    assert not torch.equal(v, v_paper)
+    v.square().sum().backward()
+    assert lifted.lifted_encoder.body.body[0].weight.grad.abs().sum() > 0
+    # the null condition drops it with the image; the paper model ignores it
+    assert torch.equal(null_condition(cond).lifted, torch.zeros_like(cond.lifted))
+    assert paper.encode(**inputs, lifted=_lifted()).lifted is None
+    with pytest.raises(ValueError, match="pass lifted"):
+        lifted.encode(**inputs)
+    with pytest.raises(ValueError, match="lifted evidence must be"):
+        lifted.encode(**inputs, lifted=torch.zeros(N, 3, 64, 64, 64))
+
+
 def test_batch_samples_are_independent():
     model = _wake(_model(), hand=True)
     inputs = _inputs(model.cfg)
