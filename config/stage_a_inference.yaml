@@ -8,7 +8,7 @@ sampler:
   time_shift: 3.0        # TRELLIS
   cfg_strength: 5.0      # TRELLIS, inside cfg_interval
   cfg_interval: [0.5, 1.0]
-  precision: bf16        # bfloat16 autocast: ~3x faster on AMX CPUs (models/precision.py)
+  precision: auto        # bf16 only where measured faster on this CPU (models/precision.py)
   guidance:
     enabled: true
     lambda_ni: 10.0      # session 3: 1.0 → 10.0 cut interpenetration 31 % on the 40 views of

@@ -14,7 +14,7 @@ device: cpu
 resume: true
 stage: finetune
 ablation: full         # full | vision_only | no_touch | contact_only | distance_only
-precision: bf16       # bfloat16 autocast (models/precision.py), also for encoding latents
+precision: auto       # bf16 autocast where measured faster on this CPU (models/precision.py); also for latents
 vae: runs/vae_small/model
 init_from: runs/flow_pretrain_small/model   # image stream from pretraining; hand stream zero-init
 data:

@@ -12,7 +12,7 @@ seed: 0
 device: cpu            # cpu | cuda (one GPU per torchrun process)
 resume: true
 stage: pretrain        # the model is built vision-only (ablation: null)
-precision: bf16       # bfloat16 autocast (models/precision.py), also for encoding latents
+precision: auto       # bf16 autocast where measured faster on this CPU (models/precision.py); also for latents
 vae: runs/vae_small/model   # the trained Structure-VAE (its latent shape fixes the flow's)
 pretrain_masks: true   # also feed the canvas masks (silhouette, empty hand mask)
 data:

@@ -10,7 +10,7 @@ resume: true
 # Every one of these arrays a sample holds is one training example (objects and hands mixed
 # uniformly: a grasp dataset gives half hands).
 sdf_keys: [object_sdf, hand_sdf]
-precision: bf16       # bfloat16 autocast: ~3× faster on this AMX CPU (models/precision.py)
+precision: auto       # bf16 autocast where measured faster on this CPU (models/precision.py)
 data:
   # `physgen data generate` folders: pretraining renders and grasp scenes (train split);
   # held-out objects for validation and the IoU figure.

@@ -13,7 +13,7 @@ seed: 0
 device: cpu
 resume: true
 sdf_keys: [object_sdf, hand_sdf]
-precision: bf16
+precision: auto
 data:
   # + 2000 more train-split objects, one view each (session 4): the joint stage saw ~460
   # distinct object shapes.

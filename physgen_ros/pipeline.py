@@ -42,7 +42,7 @@ from physgen_ros.hand_mount import check_transform
 from physgen_ros.hand_refine import HandPoseRefiner
 from physgen_ros.lifted import lifted_evidence
 from physgen_ros.models.flow import FlowTransformer
-from physgen_ros.models.precision import autocast
+from physgen_ros.models.precision import autocast, precision_report
 from physgen_ros.models.vae import StructureVAE
 from physgen_ros.sampler import PhysicsTargets, SamplerConfig, sample
 from physgen_ros.sdf import sdf_to_mesh
@@ -115,6 +115,7 @@ class Reconstruction:
     camera_T_root: np.ndarray | None = None  # as used for the residuals (refined if refined)
     hand_refinement: dict | None = None  # HandPoseRefiner.report() when refinement ran
     lifted: np.ndarray | None = None  # (4, R, R, R) uint8 lifted evidence, for lifted models
+    precision: dict | None = None  # models.precision.precision_report of the run
 
     @property
     def quaternion(self) -> np.ndarray:
@@ -143,6 +144,7 @@ class Reconstruction:
             "used_touch": self.used_touch,
             "timings_ms": self.timings_ms,
             "hand_refinement": self.hand_refinement,
+            "precision": self.precision,
             "camera_T_root": None if self.camera_T_root is None else self.camera_T_root.tolist(),
         }
 
@@ -372,6 +374,7 @@ class Reconstructor:
             camera_T_root=camera_T_root,
             hand_refinement=result.refine,
             lifted=None if lifted is None else lifted.astype(np.uint8),
+            precision=precision_report(sampler.precision),
         )
 
     def _contacts(self, obs: Observation, link_tfs: dict) -> np.ndarray:

@@ -25,9 +25,10 @@ x̂0 = (1 − σ_min) x_k − s(t_k) v. Choices where the paper is vague (stated
 - Cost (beyond the paper): each fresh g_k costs a 64³ decode plus its backward, more than a
   transformer call. ``interval`` = n computes a fresh g_k every n-th guided step and reuses
   the last one in between (θ keeps its momentum update); n = 1 is the paper's scheme.
-- Precision: ``precision = "bf16"`` runs the transformer and the decoder under bfloat16
-  autocast (``models/precision.py``: ~3× faster on this CPU); energies, θ and the Euler
-  update stay float32.
+- Precision: ``precision = "auto"`` (default) runs the transformer and the decoder under
+  bfloat16 autocast only where this machine does bf16 faster (``models/precision.py``: ~3×
+  on AMX CPUs, 3–50× slower where it is emulated); ``"bf16"`` / ``"fp32"`` force it.
+  Energies, θ and the Euler update stay float32.
 - Hand-pose refinement (beyond the paper, ``physgen_ros.hand_refine``): a bounded rigid offset
   of the hand optimised on the same decoded estimates; the targets follow it.
 """
@@ -47,7 +48,7 @@ from physgen_ros.models.flow import (
     null_condition,
 )
 from physgen_ros.models.flow_matching import SIGMA_MIN, estimate_x0
-from physgen_ros.models.precision import autocast, check_precision
+from physgen_ros.models.precision import autocast, check_precision, resolve_precision
 from physgen_ros.models.vae import StructureVAE
 from physgen_ros.physics import DEFAULT_TAU, contact_loss_per_sample, ni_loss_per_sample
 
@@ -88,7 +89,7 @@ class SamplerConfig:
     cfg_interval: tuple[float, float] = (0.5, 1.0)
     guidance: GuidanceConfig = field(default_factory=GuidanceConfig)
     refine: HandRefineConfig = field(default_factory=HandRefineConfig)
-    precision: str = "fp32"
+    precision: str = "auto"
 
     def __post_init__(self) -> None:
         if self.steps < 1:
@@ -225,7 +226,7 @@ def sample(
     ts = time_grid(cfg.steps, cfg.time_shift)
     history: list[dict] = []
     lo, hi = cfg.cfg_interval
-    amp = cfg.precision
+    amp = resolve_precision(cfg.precision, x.device)  # once: auto probes the machine
     refining = guided and refiner is not None and refiner.cfg.enabled
     guided_steps = max(cfg.steps - g_cfg.start_step, 1)
     g = g_c = energy = None
@@ -287,4 +288,6 @@ def sample(
 def _repeat(cond: FlowCondition, k: int) -> FlowCondition:
     """A batch-1 condition repeated K times."""
     hand = None if cond.hand is None else cond.hand.expand(k, -1, -1)
-    return FlowCondition(cond.image.expand(k, -1, -1), cond.image_bias.expand(k, -1), hand)
+    lifted = None if cond.lifted is None else cond.lifted.expand(k, -1, -1)
+    return FlowCondition(cond.image.expand(k, -1, -1), cond.image_bias.expand(k, -1), hand,
+                         lifted)

@@ -105,6 +105,17 @@ def matmul_peak_gflops(
     return 2.0 * n**3 / (float(np.median(times)) * 1e-3) / 1e9
 
 
+def flops_by_module(counter) -> dict[str, float]:
+    """GFLOP per model part (flow transformer and its children, VAE encoder and decoder) of a
+    ``FlopCounterMode`` run: where a reconstruction's work goes."""
+    out = {}
+    for name, ops in counter.get_flop_counts().items():
+        if name == "Global" or name.count(".") > 1:
+            continue
+        out[name] = round(sum(ops.values()) / 1e9, 2)
+    return out
+
+
 def bench_stage_a(checkpoint: str | None = None, repeats: int = 3) -> dict:
     """Stage A inference on one grasp observation: K = 1 and K = 4, guidance on (defaults).
 
@@ -123,6 +134,7 @@ def bench_stage_a(checkpoint: str | None = None, repeats: int = 3) -> dict:
     from physgen_ros.data.shapes import make_object
     from physgen_ros.hand import HandModel
     from physgen_ros.models.flow import FlowTransformer, flow_small
+    from physgen_ros.models.precision import BF16_FLAGS, cpu_flags, precision_report
     from physgen_ros.models.vae import StructureVAE, vae_small
     from physgen_ros.pipeline import Reconstructor
     from physgen_ros.posed_sdf import build_object_volume
@@ -151,22 +163,47 @@ def bench_stage_a(checkpoint: str | None = None, repeats: int = 3) -> dict:
         )
     )
     obs = sample_observation(arrays, meta)
-    rec.reconstruct(obs)  # warm-up: allocations, caches
+    # the fp32 peak is noisy on shared machines: the best of several short probes, before
+    # and after the timed runs
+    peaks = [matmul_peak_gflops(repeats=5) for _ in range(3)]
+    rec.reconstruct(obs)  # warm-up: allocations, caches, the auto-precision probe
     k1 = time_calls(lambda: rec.reconstruct(obs), repeats, warmup=0)
     k4 = time_calls(lambda: rec.reconstruct(obs, k=4), repeats, warmup=0)
     with FlopCounterMode(display=False) as counter:
         stages = rec.reconstruct(obs).timings_ms
+    peaks += [matmul_peak_gflops(repeats=5) for _ in range(3)]
+    peak = max(peaks)
+    precision = precision_report(rec.cfg.sampler.precision)
+    # emulated bf16 is 3-50x slower: its peak is measured only where it is native (or used)
+    peak_bf16 = (
+        round(matmul_peak_gflops(repeats=5, dtype=torch.bfloat16), 1)
+        if cpu_flags() & set(BF16_FLAGS) or precision["resolved"] == "bf16"
+        else None
+    )
+    ms, ms4 = float(np.median(k1)), float(np.median(k4))
+    gflop = counter.get_total_flops() / 1e9
+    in_use_peak = peak_bf16 if precision["resolved"] == "bf16" else peak
     return {
         "bench": "stage-a",
-        "ms_median": round(float(np.median(k1)), 1),
-        "k4_ms_median": round(float(np.median(k4)), 1),
+        "ms_median": round(ms, 1),
+        "k4_ms_median": round(ms4, 1),
+        "k4_over_k1": round(ms4 / ms, 2),
+        # the work the fp32 matmul peak would do during one reconstruction [GFLOP]: a target
+        # that means the same on every machine
+        "peak_normalised_gflop": round(ms * peak / 1e3, 1),
+        "k4_peak_normalised_gflop": round(ms4 * peak / 1e3, 1),
         "stage_ms": stages,
         "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
-        "gflop_per_run": round(counter.get_total_flops() / 1e9, 2),
-        "matmul_peak_gflops": round(matmul_peak_gflops(), 1),
-        "matmul_peak_gflops_bf16": round(matmul_peak_gflops(dtype=torch.bfloat16), 1),
+        "gflop_per_run": round(gflop, 2),
+        "gflop_by_module": flops_by_module(counter),
+        "achieved_fraction_of_peak": round(gflop / (ms * 1e-3) / in_use_peak, 3),
+        "matmul_peak_gflops": round(peak, 1),
+        "matmul_peak_probes_gflops": [round(p, 1) for p in peaks],
+        "matmul_peak_gflops_bf16": peak_bf16,
         "steps": rec.cfg.sampler.steps,
         "precision": rec.cfg.sampler.precision,
+        "precision_resolved": precision,
+        "cpu_flags": precision["cpu_flags"],
         "guidance": {
             k: getattr(rec.cfg.sampler.guidance, k) for k in ("enabled", "start_step", "interval")
         },

@@ -73,6 +73,7 @@ from visualization_msgs.msg import Marker
 from msg_adapters.deferred import Deferred
 from msg_adapters.reconstruction import mesh_to_marker_cdr, mesh_to_shape_msg_cdr, pose_to_msg
 from physgen_ros.hand_mount import pose_matrix
+from physgen_ros.models.precision import precision_report
 from physgen_ros.nodes.main_thread_jobs import MainThreadJobs
 from physgen_ros.nodes.unheard import unheard_publishers
 from physgen_ros.observation_builder import IMAGE_KEYS, BuilderConfig, ObservationBuilder
@@ -437,6 +438,9 @@ class ReconstructionNode(LifecycleNode):
             last_error=error,
         )
         values.update({f"failures_{k}": str(v) for k, v in failures.items()})
+        if self.rec is not None:  # auto is resolved once per process (cached)
+            prec = precision_report(self.rec.cfg.sampler.precision)
+            values["precision"] = f"{prec['resolved']} ({prec['requested']}: {prec['reason']})"
         if last is not None:
             values.update(
                 last_latency_ms=f"{latency:.0f}",

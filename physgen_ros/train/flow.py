@@ -268,7 +268,7 @@ class FlowTrainConfig:
     vae: str = "runs/vae_small/model"
     init_from: str | None = None
     pretrain_masks: bool = True
-    precision: str = "fp32"  # fp32 | bf16 (autocast; see models/precision.py)
+    precision: str = "auto"  # auto | fp32 | bf16 (autocast; see models/precision.py)
     data: FlowDataConfig = field(default_factory=FlowDataConfig)
     optim: OptimConfig = field(default_factory=OptimConfig)
     schedule: ScheduleConfig = field(default_factory=ScheduleConfig)

@@ -213,7 +213,7 @@ def encode_latents(
     batch_size: int = 8,
     device: str = "cpu",
     progress: bool = True,
-    precision: str = "fp32",
+    precision: str = "auto",
 ) -> dict[str, Any]:
     """Encode every ``object_sdf`` / ``hand_sdf`` of dataset ``source`` into latent folder ``out``.
 
@@ -229,7 +229,7 @@ def encode_latents(
     batch_size : int
         SDFs per encoder call.
     precision : str
-        ``fp32`` or ``bf16`` (autocast, as the flow training and inference that use the
+        ``auto``, ``fp32`` or ``bf16`` (autocast, as the flow training and inference that use the
         latents; the latents are stored float16 either way).
 
     Returns

@@ -87,7 +87,7 @@ class VAETrainConfig:
     device: str = "cpu"
     resume: bool = True
     sdf_keys: tuple[str, ...] = ("object_sdf", "hand_sdf")
-    precision: str = "fp32"  # fp32 | bf16 (autocast; see models/precision.py)
+    precision: str = "auto"  # auto | fp32 | bf16 (autocast; see models/precision.py)
     data: DataConfig = field(default_factory=DataConfig)
     optim: OptimConfig = field(default_factory=OptimConfig)
     schedule: ScheduleConfig = field(default_factory=ScheduleConfig)

@@ -35,7 +35,7 @@ def test_ship_writes_a_loadable_folder_with_inference_defaults(runs, capsys):
     assert meta["hand"] == "icub_left_hand_mk3"
     assert meta["trained"]["vae"]["last_val"]["iou"] == 0.5
     rec = Reconstructor.from_checkpoint(out)
-    assert rec.cfg.sampler.precision == "bf16"
+    assert rec.cfg.sampler.precision == "auto"
     assert rec.cfg.sampler.guidance.interval == meta["sampler"]["guidance"]["interval"]
     assert rec.cfg.seed == 42
     # overrides still win over the folder's defaults
