@@ -50,7 +50,7 @@ def test_a_spheres_silhouette_lifts_to_its_viewing_cone():
 def test_a_voxel_behind_the_hand_is_hidden_and_one_outside_the_hull_has_no_evidence():
     placement = GridPlacement(CENTRE, 0.08, np.eye(3), 32)
     sphere = _sphere_mask(INTR, CENTRE, RADIUS)
-    u0, v0 = INTR.project(CENTRE)
+    u0 = INTR.project(CENTRE)[0]
     hand = np.zeros_like(sphere)
     hand[:, int(u0) - 3 : int(u0) + 4] = True  # a finger across the sphere, top to bottom
     mo = sphere & ~hand

@@ -17,7 +17,7 @@ from typing import Any
 import torch
 import torch.distributed as dist
 
-from physgen_ros.train.config import check_device
+from physgen_ros.train.config import resolve_device
 
 
 @dataclass(frozen=True)
@@ -45,7 +45,7 @@ def init_distributed(device: str = "cpu") -> DistInfo:
 
     A process group the caller already initialised is reused (and left to the caller).
     """
-    check_device(device)
+    device = resolve_device(device)
     world = int(os.environ.get("WORLD_SIZE", "1"))
     local_rank = int(os.environ.get("LOCAL_RANK", "0"))
     if device == "cuda":

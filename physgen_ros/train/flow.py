@@ -92,6 +92,7 @@ from physgen_ros.train.config import (
     ScheduleConfig,
     check_device,
     load_config,
+    resolve_device,
 )
 from physgen_ros.train.distributed import DistInfo
 from physgen_ros.train.latents import check_latents, encode_latents, vae_fingerprint
@@ -622,7 +623,8 @@ def encode_main(cfg: FlowTrainConfig) -> dict:
     ``cfg.vae``; one process. Returns ``{"vae", "folders": [per-folder summaries]}``."""
     results = [
         encode_latents(
-            src, lat, cfg.vae, cfg.data.encode_batch_size, cfg.device, precision=cfg.precision
+            src, lat, cfg.vae, cfg.data.encode_batch_size, resolve_device(cfg.device),
+            precision=cfg.precision,
         )
         for src, lat in cfg.data.pairs()
     ]

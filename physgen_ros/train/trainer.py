@@ -284,6 +284,8 @@ def fit(
                         **last_train,
                         "sec_per_step": sum(recent) / len(recent),
                         "elapsed_s": time.perf_counter() - t_run,
+                        # at the recent pace: what a run spanning sessions needs to plan by
+                        "eta_s": (steps - done) * sum(recent) / len(recent),
                     }
                 )
                 bar.set_postfix(loss=f"{last_train['loss']:.4g}")

@@ -7,8 +7,10 @@ import numpy as np
 import pytest
 import torch
 
+from physgen_ros.camera import Intrinsics
 from physgen_ros.data.storage import ShardedDataset, shard_paths, write_shard
 from physgen_ros.grid import GridPlacement
+from physgen_ros.lifted import lifted_evidence
 from physgen_ros.models.checkpoint import load_checkpoint, save_checkpoint
 from physgen_ros.models.vae import StructureVAE, VAEConfig
 from physgen_ros.train.config import load_config
@@ -31,6 +33,7 @@ from physgen_ros.train.latents import (
 
 CANVAS = 64  # stored canvas; the tiny model's is 32 (pooled ×2)
 PLACEMENT = GridPlacement(center=(0.0, 0.0, 0.4), half_extent=0.1)
+INTRINSICS = Intrinsics.from_fov(80, 60, 60.0)  # the raw render's camera (lifted evidence)
 
 
 def _write_dataset(root, shapes, kind, n, seed, per_shard=2):
@@ -46,8 +49,13 @@ def _write_dataset(root, shapes, kind, n, seed, per_shard=2):
             "cond_image": rng.integers(0, 256, (CANVAS, CANVAS, 3), dtype=np.uint8),
             "cond_object_mask": (rng.random((CANVAS, CANVAS)) < 0.6).astype(np.uint8),
             "cond_hand_mask": np.zeros((CANVAS, CANVAS), np.uint8),
+            "object_mask": np.zeros((60, 80), np.uint8),
+            "hand_mask": np.zeros((60, 80), np.uint8),
         }
+        arrays["object_mask"][20:40, 25:50] = 1
         if kind == "grasp":
+            arrays["hand_mask"][28:32, 20:60] = 1  # a finger across the object
+            arrays["object_mask"][28:32] = 0
             arrays["hand_sdf"] = box_sdf(c + (r, 0.0, 0.0), (0.2, 0.1, 0.1)).astype(np.float16)
             arrays["cond_hand_mask"] = (rng.random((CANVAS, CANVAS)) < 0.2).astype(np.uint8)
             dirs = rng.normal(size=(3, 3))
@@ -55,7 +63,9 @@ def _write_dataset(root, shapes, kind, n, seed, per_shard=2):
             arrays["contact_points"] = PLACEMENT.normalized_to_metric(c + r * dirs).astype(
                 np.float32
             )
-        samples.append((arrays, {"kind": kind, "id": i, "placement": PLACEMENT.to_dict()}))
+        meta = {"kind": kind, "id": i, "placement": PLACEMENT.to_dict(),
+                "intrinsics": {**INTRINSICS.__dict__, "distortion": []}}
+        samples.append((arrays, meta))
     for s in range(0, n, per_shard):
         write_shard(root, s // per_shard, samples[s : s + per_shard])
     return root
@@ -352,6 +362,38 @@ def test_pretrain_then_finetune_write_loadable_checkpoints(world, tmp_path):
     )
     with pytest.raises(ValueError, match="differs from this one"):
         build_flow_model(bad, load_checkpoint(world["vae"])[0])
+
+
+def test_the_lifted_stream_trains_in_both_stages(world, tmp_path):
+    vae_id = vae_fingerprint(world["vae"])
+    b = world["base"]
+    ft = FlowExamples([world["grasp"]], [b / "grasp_lat"], vae_id, "finetune", 16, 32,
+                      lifted=True)
+    item = ft[1]
+    assert item["lifted"].shape == (4, 16, 16, 16)
+    arrays, meta = ft.sets[0][1]
+    placement = GridPlacement.from_dict({**meta["placement"], "resolution": 16})
+    want = lifted_evidence(arrays["object_mask"], arrays["hand_mask"], INTRINSICS, placement)
+    torch.testing.assert_close(item["lifted"], torch.from_numpy(want))
+    assert item["lifted"][0].sum() > 0 and item["lifted"][1].sum() > 0  # cone and behind-hand
+
+    pre = main(_cfg(world, tmp_path, "pretrain", "model.lifted=true"))
+    model, _ = load_checkpoint(pre["checkpoint"], expected_kind="flow_transformer")
+    assert model.cfg.lifted and model.cfg.lifted_resolution == 16
+    assert model.lifted_encoder.proj.weight.abs().sum() > 0  # it learnt from its zero init
+    ft_cfg = _cfg(world, tmp_path, "finetune", "model.lifted=true",
+                  f"init_from={pre['checkpoint']}")
+    start = build_flow_model(ft_cfg, load_checkpoint(world["vae"])[0])
+    torch.testing.assert_close(start.lifted_encoder.proj.weight, model.lifted_encoder.proj.weight)
+    tuned = main(ft_cfg)
+    assert np.isfinite(tuned["val_loss"])
+    # a lifted model may also start from a paper (unlifted) pretraining
+    plain = main(_cfg(world, tmp_path, "pretrain", f"out={tmp_path / 'plain'}"))
+    warm = build_flow_model(
+        _cfg(world, tmp_path, "finetune", "model.lifted=true", f"init_from={plain['checkpoint']}"),
+        load_checkpoint(world["vae"])[0],
+    )
+    assert warm.lifted_encoder.proj.weight.abs().sum() == 0
 
 
 def test_config_rules(tmp_path):
