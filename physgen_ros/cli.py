@@ -54,7 +54,7 @@ def _cmd_data_show(args: argparse.Namespace) -> int:
 
 def _cmd_data_to_bag(args: argparse.Namespace) -> int:
     from physgen_ros.data.bags import sample_to_bag
-    from physgen_ros.data.shapes import rebuild_object
+    from physgen_ros.data.catalog import rebuild_object
     from physgen_ros.data.storage import ShardedDataset
     from physgen_ros.hand import HandDescription
     from physgen_ros.sensor_file import load_sensor_file
@@ -62,14 +62,14 @@ def _cmd_data_to_bag(args: argparse.Namespace) -> int:
     folder, _, index = args.sample.partition(":")
     arrays, meta = ShardedDataset(folder)[int(index or 0)]
     desc = HandDescription.load(meta.get("hand", "icub_left_hand_mk3"))
-    obj = rebuild_object(meta["object"])
+    obj = rebuild_object(meta["object"], args.mesh_folder)
     out = sample_to_bag(
         arrays,
         meta,
         args.out,
         load_sensor_file(desc.sensors_path()),
         desc.root_link,
-        object_mesh=None if obj is None else obj.mesh,
+        object_mesh=obj.mesh,
     )
     print(out)
     return 0
@@ -115,8 +115,8 @@ def _cmd_reconstruct(args: argparse.Namespace) -> int:
 
     import numpy as np
 
+    from physgen_ros.data.catalog import rebuild_object
     from physgen_ros.data.samples import sample_observation
-    from physgen_ros.data.shapes import rebuild_object
     from physgen_ros.data.storage import ShardedDataset
     from physgen_ros.pipeline import Reconstructor
     from physgen_ros.preview import write_outputs
@@ -131,12 +131,9 @@ def _cmd_reconstruct(args: argparse.Namespace) -> int:
         sampler = replace(sampler, steps=args.steps)
     if args.no_guidance:
         sampler = replace(sampler, guidance=replace(sampler.guidance, enabled=False))
+    gt_mesh = rebuild_object(meta["object"], args.mesh_folder).mesh.copy()  # fails first
+    gt_mesh.apply_transform(np.asarray(meta["camera_T_object"]))
     result = rec.reconstruct(obs, seed=args.seed, k=args.k, sampler=sampler)
-    gt = rebuild_object(meta["object"])
-    gt_mesh = None
-    if gt is not None:
-        gt_mesh = gt.mesh.copy()
-        gt_mesh.apply_transform(np.asarray(meta["camera_T_object"]))
     hand = rec.hand.posed_mesh(obs.joint_positions, obs.camera_T_root)
     summary = write_outputs(obs, result, args.out, hand.vertices, gt_mesh)
     print(json.dumps(summary, indent=2))
@@ -205,7 +202,8 @@ def _cmd_eval(args: argparse.Namespace) -> int:
             print(f"physgen eval: --shard wants I/N, got {args.shard!r}", file=sys.stderr)
             return 2
         shard = (i, n)
-    result = run_eval(cfg, args.out, reconstructor=reconstructor, progress=True, shard=shard)
+    result = run_eval(cfg, args.out, reconstructor=reconstructor, progress=True, shard=shard,
+                      mesh_folder=args.mesh_folder)
     if shard is not None:
         print(json.dumps({"shard": args.shard, "records": len(result["records"])}))
         return 0
@@ -302,6 +300,7 @@ def build_parser() -> argparse.ArgumentParser:
     tobag = dsub.add_parser("to-bag", help="write one grasp sample as an MCAP rosbag2")
     tobag.add_argument("sample", help="DIR[:INDEX] of a grasp dataset (index 0 by default)")
     tobag.add_argument("out", help="bag folder to create")
+    tobag.add_argument("--mesh-folder", default=None, help="the meshes' folder, if it moved")
     tobag.set_defaults(func=_cmd_data_to_bag)
 
     rec = sub.add_parser(
@@ -316,6 +315,7 @@ def build_parser() -> argparse.ArgumentParser:
     rec.add_argument("--k", type=int, default=None, help="best of K seeds (default 1)")
     rec.add_argument("--seed", type=int, default=None, help="first seed (default 42)")
     rec.add_argument("--no-guidance", action="store_true", help="plain CFG sampling")
+    rec.add_argument("--mesh-folder", default=None, help="the meshes' folder, if it moved")
     rec.set_defaults(func=_cmd_reconstruct)
 
     rep = sub.add_parser(
@@ -363,6 +363,8 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument(
         "--no-noise", action="store_true", help="clean inputs only (skip the config's noise runs)"
     )
+    ev.add_argument("--mesh-folder", default=None,
+                    help="where a mesh-folder test set's meshes are now, if they moved")
     ev.set_defaults(func=_cmd_eval)
 
     train = sub.add_parser("train", help="train a model (resumes from its out folder)")

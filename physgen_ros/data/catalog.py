@@ -24,6 +24,7 @@ through ``shapes.object_seed``, so a split is the same in every process.
 from __future__ import annotations
 
 import functools
+import hashlib
 import warnings
 import zlib
 from dataclasses import dataclass, replace
@@ -34,6 +35,7 @@ import trimesh
 
 from physgen_ros.data.appearance import Appearance, random_appearance
 from physgen_ros.data.shapes import FAMILY_NAMES, ObjectInstance, make_object, object_seed
+from physgen_ros.data.shapes import rebuild_object as rebuild_procedural
 
 MESH_SUFFIXES = (".obj", ".stl", ".ply", ".glb", ".gltf", ".off")
 DEFAULT_TEST_FAMILIES = ("mug", "banana", "hammer")
@@ -210,6 +212,79 @@ def _read_mesh(path: Path) -> trimesh.Trimesh:
     return mesh
 
 
+def file_sha256(path: str | Path) -> str:
+    """sha256 of a file's bytes (hex)."""
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def mesh_object_meta(obj: ObjectInstance) -> dict:
+    """What a sample records of a mesh-folder object to rebuild exactly its ground truth: the
+    file (relative to its folder), its sha256, the folder and the centring offset applied."""
+    p = obj.params
+    return {
+        "family": obj.family,
+        "instance_id": obj.instance_id,
+        "file": Path(p["file"]).name,
+        "folder": p["folder"],
+        "sha256": p["sha256"],
+        "offset": list(p["source_offset"]),
+    }
+
+
+def rebuild_object(meta: dict, mesh_folder: str | Path | None = None) -> ObjectInstance:
+    """The object a sample's ``meta["object"]`` names, in its canonical frame.
+
+    Procedural objects are regenerated from their seed; mesh-folder objects are read again
+    from their file, checked against the recorded sha256 and centred by the recorded offset,
+    so the ground truth is exactly the mesh the sample was rendered from.
+
+    Parameters
+    ----------
+    meta : dict
+        ``meta["object"]`` of a sample.
+    mesh_folder : path, optional
+        Where the mesh files are now, if the folder moved (default: the recorded folder).
+
+    Raises
+    ------
+    FileNotFoundError
+        A mesh file is missing (the message names it and the sha256 it must have).
+    ValueError
+        A mesh file changed since the dataset was made, or the sample records too little to
+        rebuild its object (made before session 6: regenerate the dataset).
+    """
+    family = meta.get("family")
+    if family != "mesh_folder":
+        obj = rebuild_procedural(meta)
+        if obj is None:
+            raise ValueError(f"unknown object family {family!r} in {meta}")
+        return obj
+    if "file" not in meta or "sha256" not in meta:
+        raise ValueError(
+            f"object {meta.get('instance_id')!r}: the dataset records no mesh file and sha256 "
+            "(made before session 6); regenerate it with physgen data generate --mesh-folder"
+        )
+    folder = Path(mesh_folder) if mesh_folder is not None else Path(meta["folder"])
+    path = folder / meta["file"]
+    if not path.is_file():
+        raise FileNotFoundError(
+            f"ground-truth mesh {path} of object {meta['instance_id']!r} not found (expected "
+            f"sha256 {meta['sha256']}); pass --mesh-folder DIR if the folder moved"
+        )
+    sha = file_sha256(path)
+    if sha != meta["sha256"]:
+        raise ValueError(
+            f"ground-truth mesh {path} changed since the dataset was made: sha256 {sha}, "
+            f"expected {meta['sha256']}"
+        )
+    mesh = _read_mesh(path)
+    canon = trimesh.Trimesh(mesh.vertices - np.asarray(meta["offset"]), mesh.faces, process=False)
+    return ObjectInstance(mesh=canon, family="mesh_folder", instance_id=meta["instance_id"],
+                          params={"file": str(path), "sha256": sha},
+                          appearance=random_appearance(np.random.default_rng(0), 1, None,
+                                                       ("plain",), float(mesh.extents.max())))
+
+
 def load_mesh_folder(
     path: str | Path,
     min_extent: float = 0.005,
@@ -288,6 +363,8 @@ def load_mesh_folder(
             appearance = random_appearance(rng, 1, None, ("plain", "noise", "stripes"), ext)
         params = {
             "file": str(file),
+            "folder": str(folder.resolve()),
+            "sha256": file_sha256(file),
             "source_offset": offset.tolist(),
             "watertight": bool(canon.is_watertight),
             "has_colors": colors is not None,

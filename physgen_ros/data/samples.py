@@ -34,6 +34,7 @@ import torch
 
 from physgen_ros.camera import Intrinsics
 from physgen_ros.conditioning import build_conditioning, footprint_box_px
+from physgen_ros.data.catalog import mesh_object_meta
 from physgen_ros.data.grasps import Grasp
 from physgen_ros.data.render import SceneItem, render, sample_view
 from physgen_ros.data.shapes import ObjectInstance
@@ -96,7 +97,10 @@ def _image_arrays(rendered, cond) -> dict[str, np.ndarray]:
 
 
 def _object_meta(obj: ObjectInstance) -> dict:
-    """Enough to rebuild the object: procedural ids carry the seed (``catalog``)."""
+    """Enough to rebuild the object (``catalog.rebuild_object``): procedural ids carry the
+    seed; mesh-folder objects record their file, its sha256 and the centring offset."""
+    if obj.family == "mesh_folder":
+        return mesh_object_meta(obj)
     return {"family": obj.family, "instance_id": obj.instance_id}
 
 

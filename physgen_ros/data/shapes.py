@@ -146,7 +146,8 @@ def make_object(family: str, seed: int) -> ObjectInstance:
 
 
 def rebuild_object(meta: dict) -> ObjectInstance | None:
-    """The procedural object a sample's ``meta["object"]`` names; None for a loaded mesh."""
+    """The procedural object a sample's ``meta["object"]`` names; None for a loaded mesh
+    (``catalog.rebuild_object`` rebuilds both)."""
     family, instance_id = meta["family"], meta["instance_id"]
     if family not in FAMILIES:
         return None

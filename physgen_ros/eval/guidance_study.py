@@ -24,8 +24,8 @@ from typing import Any
 
 import numpy as np
 
+from physgen_ros.data.catalog import rebuild_object
 from physgen_ros.data.samples import sample_observation
-from physgen_ros.data.shapes import rebuild_object
 from physgen_ros.data.storage import ShardedDataset
 from physgen_ros.eval.metrics import chamfer_distance
 from physgen_ros.pipeline import Reconstructor
@@ -83,9 +83,8 @@ def _rows(
         if r.hand_refinement is not None:
             row["refine_mm"] = r.hand_refinement["translation_mm"]
         obj = rebuild_object(meta["object"])
-        if obj is not None:
-            gt = obj.mesh.copy().apply_transform(np.asarray(meta["camera_T_object"]))
-            row["cd"] = chamfer_distance(r.vertices, r.faces, gt.vertices, gt.faces)
+        gt = obj.mesh.copy().apply_transform(np.asarray(meta["camera_T_object"]))
+        row["cd"] = chamfer_distance(r.vertices, r.faces, gt.vertices, gt.faces)
         rows.append(row)
     return rows
 

@@ -52,7 +52,7 @@ from typing import Any
 
 import numpy as np
 
-from physgen_ros.data.shapes import rebuild_object
+from physgen_ros.data.catalog import rebuild_object
 from physgen_ros.data.storage import ShardedDataset
 from physgen_ros.eval.metrics import (
     evaluate_reconstruction,
@@ -75,6 +75,7 @@ from physgen_ros.eval.report import (
     RECONSTRUCTION_METRICS,
     TABLE_METRICS,
     plot_metrics,
+    render_per_object,
     render_tables,
 )
 
@@ -256,6 +257,14 @@ def aggregate(records: Sequence[dict], methods: Sequence[str], bin_names: Sequen
     return results
 
 
+def aggregate_per_object(records: Sequence[dict], methods: Sequence[str]) -> dict:
+    """results[method][object][metric]: :func:`aggregate`'s cells per object instead of per
+    occlusion bin (which of a user's objects fail)."""
+    objects = sorted({str(r["object"]) for r in records})
+    by_object = aggregate([{**r, "bin": str(r["object"])} for r in records], methods, objects)
+    return {m: {o: cells[o] for o in objects} for m, cells in by_object.items()}
+
+
 def _jsonable(obj: Any) -> Any:
     if isinstance(obj, dict):
         return {k: _jsonable(v) for k, v in obj.items()}
@@ -419,6 +428,7 @@ def run_eval(
     progress: bool = False,
     variants: Mapping[str, Any] | None = None,
     shard: tuple[int, int] | None = None,
+    mesh_folder: str | Path | None = None,
 ) -> dict:
     """Evaluate ``cfg.methods`` and ``cfg.variants`` on ``cfg.test``, clean and under each
     ``cfg.noise`` setting, and write the outputs into ``out_dir``.
@@ -427,7 +437,8 @@ def run_eval(
     when None and ``cfg.checkpoint`` is set it is loaded from there; otherwise those methods
     are skipped (listed in ``skipped`` and in ``tables.md``), not failed. ``variants``:
     reconstructors for some of ``cfg.variants`` (tests), the others are loaded from their
-    folders or skipped.
+    folders or skipped. ``mesh_folder``: where a mesh-folder test set's meshes are now, if
+    they moved (their files and sha256 are checked before anything runs).
 
     Returns ``{"results": method → bin → metric, "robustness": noise → method → bin → metric,
     "skipped": method → reason, "records": [...], "config": ..., "files": [...]}``.
@@ -483,11 +494,18 @@ def run_eval(
     records: list[dict] = []
     from physgen_ros.data.samples import sample_observation
 
+    # every ground truth first: a missing or changed mesh file fails before any model runs
+    ground_truth = {}
+    for idx in indices:
+        obj_meta = ds.metadata(idx)["object"]
+        if obj_meta["instance_id"] not in ground_truth:
+            ground_truth[obj_meta["instance_id"]] = rebuild_object(obj_meta, mesh_folder).mesh
+
     for n, idx in enumerate(indices):
         arrays, meta = ds[idx]
         ratio = float(meta["occlusion_ratio"])
         b = occlusion_bin(ratio, cfg.bins)
-        gt = rebuild_object(meta["object"]).mesh.copy()
+        gt = ground_truth[meta["object"]["instance_id"]].copy()
         gt.apply_transform(np.asarray(meta["camera_T_object"]))
         clean_obs = sample_observation(arrays, meta)
         true_contacts = np.asarray(arrays["contact_points"], dtype=np.float64).reshape(-1, 3)
@@ -549,14 +567,17 @@ def run_eval(
     if shard is not None:
         return {"records": records, "files": []}
     results = aggregate([r for r in records if r["noise"] is None], methods, cfg.bin_names)
+    per_object = aggregate_per_object([r for r in records if r["noise"] is None], methods)
     noisy = [m for m in methods if cfg.noise_methods is None or m in cfg.noise_methods]
     robustness = {
         spec.name: aggregate([r for r in records if r["noise"] == spec.name], noisy, cfg.bin_names)
         for spec in cfg.noise
     }
     # skipped methods are listed in meta.json and tables.md; results.json holds measured ones
-    files = [out / "results.json", out / "records.json", out / "meta.json", out / "tables.md"]
+    files = [out / "results.json", out / "per_object.json", out / "records.json",
+             out / "meta.json", out / "tables.md"]
     (out / "results.json").write_text(json.dumps(_jsonable(results), indent=2))
+    (out / "per_object.json").write_text(json.dumps(_jsonable(per_object), indent=2))
     if robustness:
         (out / "robustness.json").write_text(json.dumps(_jsonable(robustness), indent=2))
         files.append(out / "robustness.json")
@@ -580,12 +601,14 @@ def run_eval(
     ablation = [m for m in ("ours", "ours_no_guidance", *cfg.variants) if m in methods]
     (out / "tables.md").write_text(
         render_tables(results, cfg.bin_names, skipped, cfg, robustness, ablation)
+        + render_per_object(per_object)
     )
     files += plot_metrics(results, cfg.bin_names, out) if methods else []
     if rows:
         files.append(render_grid([rows[i] for i in shown], methods, out / "qualitative.png"))
     return {
         "results": results,
+        "per_object": per_object,
         "robustness": robustness,
         "skipped": skipped,
         "records": records,

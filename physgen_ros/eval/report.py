@@ -126,6 +126,26 @@ def robustness_tables(results: dict, robustness: dict) -> list[str]:
     return out
 
 
+def render_per_object(per_object: dict) -> str:
+    """The per-object table (method × object: valid n, CD, Voxel-IoU, F@0.02) in Markdown."""
+    if not per_object:
+        return ""
+    out = ["", "## Per object, clean inputs", "",
+           "| method | object | valid | CD ↓ | Voxel-IoU ↑ | F@0.02 ↑ |",
+           "| --- | --- | --- | --- | --- | --- |"]
+
+    def fmt(v: Any) -> str:
+        return "–" if v is None else f"{v:.4f}"
+
+    for method, objects in per_object.items():
+        for name, cell in objects.items():
+            out.append(
+                f"| {method} | {name} | {cell['n']}/{cell['n_total']} | {fmt(cell.get('cd'))} "
+                f"| {fmt(cell.get('voxel_iou'))} | {fmt(cell.get('fscore'))} |"
+            )
+    return "\n".join(out) + "\n"
+
+
 def render_tables(
     results: dict,
     bin_names: Sequence[str],
