@@ -17,11 +17,14 @@ pretrain_masks: true
 data:
   train: [datasets/pretrain_train_s6]
   train_latents: [datasets/pretrain_train_s6.latents]
-  val: [datasets/pretrain_test]
-  val_latents: [datasets/pretrain_test.latents]
+  # validation on objects of another seed (never in any seed-0 set), not on the test views:
+  #   physgen data generate --kind pretrain --split test --out datasets/pretrain_val \
+  #     --objects 20 --views 2 --seed 1 --workers 1 --compact
+  val: [datasets/pretrain_val]
+  val_latents: [datasets/pretrain_val.latents]
   batch_size: 8
   workers: 1           # loading (lifted evidence, touch, decoding) off the training thread
-  val_examples: 80
+  val_examples: 40
   encode_batch_size: 8
 optim:
   lr: 4.0e-4
