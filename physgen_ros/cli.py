@@ -145,6 +145,10 @@ def _cmd_reconstruct(args: argparse.Namespace) -> int:
 
 def _cmd_replay(args: argparse.Namespace) -> int:
     topics = dict(r.split("=", 1) for r in args.remap)
+
+    def log(line: str) -> None:  # one-line reports: a recovered bag, no frame
+        print(f"physgen replay: {line}", file=sys.stderr)
+
     if args.live:
         from physgen_ros.replay_live import replay_live
 
@@ -152,7 +156,12 @@ def _cmd_replay(args: argparse.Namespace) -> int:
             raise ValueError("--loop needs --restamp (a node drops repeated, older stamps)")
         try:
             result = replay_live(
-                args.bag, rate=args.rate, topics=topics, loop=args.loop, restamp=args.restamp
+                args.bag,
+                rate=args.rate,
+                topics=topics,
+                loop=args.loop,
+                restamp=args.restamp,
+                log=log,
             )
         except KeyboardInterrupt:
             return 0
@@ -166,9 +175,13 @@ def _cmd_replay(args: argparse.Namespace) -> int:
 
     rec = Reconstructor.from_checkpoint(args.checkpoint or default_checkpoint())
     summary = replay_bag(
-        args.bag, rec, args.out, args.camera_T_root, topics, max_frames=args.max_frames
+        args.bag, rec, args.out, args.camera_T_root, topics, max_frames=args.max_frames, log=log
     )
     print(json.dumps({k: v for k, v in summary.items() if k != "frames"}, indent=2))
+    if not summary["reconstructed"]:
+        errors = [f["error"] for f in summary["frames"] if "error" in f]
+        why = f"first error: {errors[0]}" if errors else "no synchronised group of its inputs"
+        log(f"no frame could be reconstructed from {args.bag} ({' '.join(why.split())})")
     return 0 if summary["reconstructed"] else 1
 
 

@@ -14,20 +14,26 @@ image frame is reconstructed once and written with ``preview.write_outputs`` int
 Decoding: rosbags refuses some messages that rclpy serialised (rclpy pads a JointState without
 velocity or effort with 8 bytes: "CDR message size mismatch"), so a message rosbags cannot
 read is decoded by rclpy instead (:func:`decode`); the adapters take either kind.
+
+Reading: :class:`~physgen_ros.bag_source.BagSource`, so a cut or damaged bag (a recorder that
+lost power) replays the complete messages it still holds; ``log`` gets one line saying what was
+recovered, and the summary carries it as ``recovered``.
 """
 
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import trimesh
-from rosbags.highlevel import AnyReader, AnyReaderError
+from rosbags.highlevel import AnyReaderError
 from rosbags.serde import SerdeError
 
 from msg_adapters.factory import rclpy_class
+from physgen_ros.bag_source import BagSource
 from physgen_ros.data.bags import GROUND_TRUTH_FILE, OBJECT_MESH_FILE, TOPICS
 from physgen_ros.hand_mount import pose_matrix
 from physgen_ros.observation_builder import BuilderConfig, ObservationBuilder
@@ -37,9 +43,10 @@ from physgen_ros.preview import write_outputs
 DEFAULT_TOPICS = {key: topic for key, (topic, _) in TOPICS.items()}  # same names as the node
 
 
-def decode(reader: AnyReader, raw: bytes, msgtype: str) -> Any:
+def decode(reader: Any, raw: bytes, msgtype: str) -> Any:
     """A bag message as a rosbags dataclass, or as an rclpy message where rosbags refuses its
-    CDR; ``ValueError`` when neither can read it."""
+    CDR; ``ValueError`` when neither can read it. ``reader``: a ``BagSource`` or an
+    ``AnyReader`` (anything whose ``deserialize`` raises rosbags' errors)."""
     try:
         return reader.deserialize(raw, msgtype)
     except (AnyReaderError, SerdeError) as exc:  # AnyReader wraps SerdeError
@@ -84,8 +91,12 @@ def replay_bag(
     topics: dict[str, str] | None = None,
     builder_cfg: BuilderConfig | None = None,
     max_frames: int | None = None,
+    log: Callable[[str], None] | None = None,
 ) -> dict:
-    """Reconstruct every synchronised frame of ``bag``; return (and write) the summary."""
+    """Reconstruct every synchronised frame of ``bag``; return (and write) the summary.
+
+    ``log`` receives the one-line report when the bag had to be recovered (cut or damaged).
+    """
     bag, out = Path(bag), Path(out)
     if not bag.exists():
         raise FileNotFoundError(f"bag not found: {bag}")
@@ -102,27 +113,25 @@ def replay_bag(
     frames: list[dict] = []
     skipped: dict[str, int] = {}
     last_stamp = None
-    with AnyReader([bag]) as reader:
-        conns = [c for c in reader.connections if c.topic in key_of]
-        if not any(key_of[c.topic] == "image" for c in conns):
+    with BagSource(bag, log) as reader:
+        if topic_of["image"] not in reader.topics:
             raise ValueError(
-                f"{bag} has no {topic_of['image']!r} topic; topics: "
-                f"{sorted(c.topic for c in reader.connections)}"
+                f"{bag} has no {topic_of['image']!r} topic; topics: {sorted(reader.topics)}"
             )
-        for conn, _, raw in reader.messages(connections=conns):
-            key = key_of[conn.topic]
+        for topic, msgtype, _, raw in reader.messages(key_of):
+            key = key_of[topic]
             try:
-                msg = decode(reader, raw, conn.msgtype)
+                msg = decode(reader, raw, msgtype)
             except ValueError as exc:
                 skipped[f"undecodable_{key}"] = skipped.get(f"undecodable_{key}", 0) + 1
-                frames.append({"error": f"{conn.topic}: {exc}"})
+                frames.append({"error": f"{topic}: {exc}"})
                 continue
             try:
                 if key != "tactile" or cfg.use_tactile:
                     builder.add(key, msg)
             except ValueError as exc:
                 skipped[f"malformed_{key}"] = skipped.get(f"malformed_{key}", 0) + 1
-                frames.append({"error": f"{conn.topic}: {exc}"})
+                frames.append({"error": f"{topic}: {exc}"})
                 continue
             latest = builder.sync.latest()
             if latest is None or latest[0] == last_stamp:
@@ -141,6 +150,7 @@ def replay_bag(
             frames.append(entry)
             if max_frames is not None and sum("folder" in f for f in frames) >= max_frames:
                 break
+        recovered = reader.recovery_summary()
     summary = {
         "bag": str(bag),
         "frames": frames,
@@ -148,6 +158,8 @@ def replay_bag(
         "failed": sum("error" in f for f in frames),
         "skipped_messages": skipped,
     }
+    if recovered is not None:
+        summary["recovered"] = recovered
     out.mkdir(parents=True, exist_ok=True)
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary

@@ -25,11 +25,15 @@ moves them), at the recorded pace divided by ``rate``.
   clock). With ``loop`` and recorded stamps each pass repeats the same stamps, and a consumer
   that keeps the newest group (ours does) sees nothing new after the first pass: loop with
   ``restamp=True``.
+- Bags: read through :class:`~physgen_ros.bag_source.BagSource`, as ``replay_bag``: a cut or
+  damaged bag publishes the complete messages it still holds, and ``log`` gets one line on
+  what was recovered (before anything is published, unless the damage shows only part-way).
 """
 
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -38,9 +42,9 @@ from rclpy.context import Context
 from rclpy.duration import Duration
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
-from rosbags.highlevel import AnyReader
 
 from msg_adapters.factory import rclpy_class
+from physgen_ros.bag_source import BagSource
 from physgen_ros.replay import DEFAULT_TOPICS
 
 PUBLISHER_QOS = QoSProfile(
@@ -78,6 +82,7 @@ def replay_live(
     wait_for_subscribers: float = 5.0,
     settle_s: float = 0.3,
     qos: QoSProfile = PUBLISHER_QOS,
+    log: Callable[[str], None] | None = None,
 ) -> dict:
     """Publish ``bag``'s input topics at ``rate`` × the recorded pace; return the counts.
 
@@ -97,12 +102,14 @@ def replay_live(
     qos : the publishers' QoS (default ``PUBLISHER_QOS``); a transient-local profile with a
         depth of a pass's messages per topic lets a transient-local reader that matched late
         still get every message.
+    log : receives the one-line report when the bag had to be recovered (cut or damaged).
 
     Returns
     -------
     ``{"bag": path, "counts": {resolved topic: messages published}, "published": total,
     "passes": n, "wall_s": seconds spent publishing (after the wait), "span_s": the recorded
-    span of one pass, "matched": {topic: subscribers when publishing started}}``.
+    span of one pass, "matched": {topic: subscribers when publishing started}}``, and
+    ``"recovered"`` (``BagSource.recovery_summary``) when the bag was recovered.
     """
     bag = Path(bag)
     if not rate > 0:
@@ -123,25 +130,25 @@ def replay_live(
     node = None
     try:
         node = rclpy.create_node("physgen_replay", namespace=namespace, context=context)
-        with AnyReader([bag]) as reader:
+        with BagSource(bag, log) as reader:
             if not reader.is2:
                 raise ValueError(f"{bag} is a ROS 1 bag: live replay needs a rosbag2")
-            conns = [c for c in reader.connections if c.topic in key_of]
+            conns = {t: m for t, m in reader.topics.items() if t in key_of}
             if not conns:
                 raise ValueError(
                     f"{bag} has none of the topics {sorted(key_of)}; topics: "
-                    f"{sorted(c.topic for c in reader.connections)}"
+                    f"{sorted(reader.topics)}"
                 )
-            # one publisher per node input; the bag may hold several connections of a topic
+            # one publisher per node input (a topic's connections share one type)
             out_of: dict[str, str] = {}
             classes: dict[str, type] = {}
             pubs: dict[str, Any] = {}
-            for c in conns:
-                name = DEFAULT_TOPICS[key_of[c.topic]]
-                cls = classes.setdefault(c.msgtype, rclpy_class(c.msgtype))
+            for topic, msgtype in conns.items():
+                name = DEFAULT_TOPICS[key_of[topic]]
+                cls = classes.setdefault(msgtype, rclpy_class(msgtype))
                 if name not in pubs:
                     pubs[name] = node.create_publisher(cls, name, qos)
-                out_of[c.topic] = name
+                out_of[topic] = name
             # messages published before discovery are lost; wait for every reader
             deadline = time.monotonic() + wait_for_subscribers
             while any(p.get_subscription_count() == 0 for p in pubs.values()):
@@ -159,7 +166,7 @@ def replay_live(
             running = context.ok()
             while running:
                 t_pass, first_ns, offset_ns = time.monotonic(), None, 0
-                for conn, t_ns, raw in reader.messages(connections=conns):
+                for topic, msgtype, t_ns, raw in reader.messages(conns):
                     if first_ns is None:
                         first_ns = t_ns
                         if restamp:
@@ -168,10 +175,11 @@ def replay_live(
                     if not _sleep_until(t_pass + (t_ns - first_ns) * 1e-9 / rate, context):
                         running = False
                         break
-                    msg = deserialize_message(bytes(raw), classes[conn.msgtype])
+                    cls = classes.get(msgtype) or classes.setdefault(msgtype, rclpy_class(msgtype))
+                    msg = deserialize_message(bytes(raw), cls)
                     if restamp and hasattr(msg, "header"):
                         _shift(msg.header.stamp, offset_ns)
-                    name = out_of[conn.topic]
+                    name = out_of[topic]
                     pubs[name].publish(msg)
                     counts[name] += 1
                 else:
@@ -181,12 +189,13 @@ def replay_live(
             # a reliable writer destroyed before its readers acknowledged drops the tail
             for p in pubs.values():
                 p.wait_for_all_acked(Duration(seconds=ACK_TIMEOUT_S))
+            recovered = reader.recovery_summary()
     finally:
         if node is not None:
             node.destroy_node()
         if own and context.ok():
             rclpy.shutdown(context=context)
-    return {
+    result = {
         "bag": str(bag),
         "counts": {resolved[n]: v for n, v in counts.items()},
         "published": sum(counts.values()),
@@ -195,3 +204,6 @@ def replay_live(
         "span_s": span_ns * 1e-9,
         "matched": {resolved[n]: v for n, v in matched.items()},
     }
+    if recovered is not None:
+        result["recovered"] = recovered
+    return result

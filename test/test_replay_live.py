@@ -8,6 +8,7 @@ node's names with rclpy's types, recorded stamps and frame ids, restamping, and 
 (coarsely: the machine is shared).
 """
 
+import shutil
 import threading
 import time
 
@@ -140,3 +141,25 @@ def test_restamp_shifts_every_stamp_by_one_offset_to_now(bag, listener):
     # the first message (a sensor one, `lead` before the first image) is stamped "now"
     first = CFG.start_ns - lead + offsets.pop()
     assert before <= first <= time.time_ns()
+
+
+def test_a_cut_bag_publishes_the_messages_it_still_holds(bag, listener, tmp_path):
+    path, _ = bag
+    cut = shutil.copytree(path, tmp_path / "cut")
+    mcap = next(cut.glob("*.mcap"))
+    mcap.write_bytes(mcap.read_bytes()[: int(mcap.stat().st_size * 0.6)])  # a power loss
+    listener.clear()
+    lines = []
+    summary = _replay(cut, rate=4.0, log=lines.append)
+    assert len(lines) == 1 and "truncated" in lines[0]
+    want = {f"/{t}": n for t, n in summary["recovered"]["files"][0]["counts"].items()}
+    assert summary["counts"] == want and 0 < summary["published"] < 6 * CFG.frames
+    deadline = time.monotonic() + 20.0
+    while time.monotonic() < deadline and listener.wait_for(0, 0) != want:
+        time.sleep(0.05)
+    assert listener.wait_for(0, 0) == want
+    for topic, msgs in listener.got.items():  # the first messages of each topic, in order
+        period, lead = round(1e9 / CFG.rate_hz), round(CFG.sensor_lead_s * 1e9)
+        sensor = topic in ("/joint_states", "/tactile")
+        want_stamps = [CFG.start_ns + f * period - lead * sensor for f in range(len(msgs))]
+        assert [stamp_ns(m.header) for m in msgs] == want_stamps, topic
