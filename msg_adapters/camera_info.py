@@ -1,4 +1,4 @@
-"""``sensor_msgs/CameraInfo`` ↔ :class:`physgen_ros.camera.Intrinsics`.
+"""``sensor_msgs/CameraInfo`` ↔ :class:`physgen_ros.geometry.camera.Intrinsics`.
 
 The pipeline expects rectified images (``image_rect``): K is used, D is carried along for the
 record. Binning and ROI other than the defaults are rejected rather than silently misused.
@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 
 from msg_adapters.factory import header
-from physgen_ros.camera import Intrinsics
+from physgen_ros.geometry.camera import Intrinsics
 
 
 def camera_info_to_intrinsics(msg: Any) -> Intrinsics:

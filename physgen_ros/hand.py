@@ -16,8 +16,8 @@ Joint input, everywhere in this module:
 - a tensor ``(N,)`` or ``(B, N)`` in :attr:`HandModel.joint_names` order, taken as given (no
   clamping, so optimisation gradients are not cut at the limits); it must be finite.
 
-The SDF follows the grid convention (``grid.py``): ``(R, R, R)`` laid out [z, y, x], normalised
-units (metres / ``placement.half_extent``), negative inside.
+The SDF follows the grid convention (``geometry/grid.py``): ``(R, R, R)`` laid out [z, y, x],
+normalised units (metres / ``placement.half_extent``), negative inside.
 """
 
 from __future__ import annotations
@@ -33,18 +33,19 @@ import torch
 import trimesh
 import yaml
 
-from physgen_ros.grid import GridPlacement
-from physgen_ros.hand_mount import HandMount, _strip_urdf, check_transform, mount_from_dict
-from physgen_ros.hand_sdf import (
+from physgen_ros.geometry.grid import GridPlacement
+from physgen_ros.geometry.link_sdf import (
     DEFAULT_PAD_M,
     DEFAULT_VOXEL_M,
     LinkSDF,
     build_link_sdf,
     default_cache_dir,
-    posed_hand_sdf,
 )
+from physgen_ros.geometry.transforms import check_transform
+from physgen_ros.geometry.urdf_mesh import load_urdf
+from physgen_ros.hand_mount import HandMount, _strip_urdf, mount_from_dict
+from physgen_ros.hand_sdf import posed_hand_sdf
 from physgen_ros.resources import icub_model_file, resolve_package_uri, urdf_dir
-from physgen_ros.urdf_mesh import load_urdf
 
 JointInput = Mapping[str, float] | torch.Tensor
 

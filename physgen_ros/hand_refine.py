@@ -34,8 +34,8 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from physgen_ros.grid import GridPlacement
-from physgen_ros.hand_mount import se3_exp
+from physgen_ros.geometry.grid import GridPlacement
+from physgen_ros.geometry.transforms import se3_exp
 from physgen_ros.physics import DEFAULT_TAU, saturate
 
 

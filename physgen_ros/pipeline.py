@@ -5,9 +5,9 @@ Steps (paper: "Real-world Dataset" for the placement, "Physical guidance at infe
 1. validate the observation (sizes, masks, joints, extrinsics);
 2. pose the hand by FK (``HandModel``) from the joints and ``camera_T_root``; render its mask
    when none is given (same renderer as the data engine);
-3. place the grid from the masks (``grid.placement_from_masks``): the scene's image extent
-   (hand ∪ object) back-projected at the fingertip depth, centred in x–y, the fingertip
-   centroid centred in z;
+3. place the grid from the masks (``geometry.placement.placement_from_masks``): the scene's
+   image extent (hand ∪ object) back-projected at the fingertip depth, centred in x–y, the
+   fingertip centroid centred in z;
 4. the conditioning canvas, hand SDF, hand latent, touch tensor and (models with the lifted
    stream) the lifted mask evidence, with the functions the data engine uses
    (``conditioning``, ``HandModel.posed_sdf``, ``touch.touch_tensor``, ``lifted``);
@@ -32,20 +32,21 @@ import numpy as np
 import torch
 import trimesh
 
-from physgen_ros.camera import Intrinsics
 from physgen_ros.conditioning import build_conditioning
-from physgen_ros.data.render import SceneItem, render
 from physgen_ros.eval.metrics import interpenetration_volume_cm3, mean_contact_residual_mm
-from physgen_ros.grid import DEFAULT_PADDING_VOXELS, GridPlacement, placement_from_masks
+from physgen_ros.geometry.camera import Intrinsics
+from physgen_ros.geometry.grid import DEFAULT_PADDING_VOXELS, GridPlacement
+from physgen_ros.geometry.lifted import lifted_evidence
+from physgen_ros.geometry.placement import placement_from_masks
+from physgen_ros.geometry.render import SceneItem, render
+from physgen_ros.geometry.sdf import sdf_to_mesh
+from physgen_ros.geometry.transforms import check_transform
 from physgen_ros.hand import HandModel
-from physgen_ros.hand_mount import check_transform
 from physgen_ros.hand_refine import HandPoseRefiner
-from physgen_ros.lifted import lifted_evidence
 from physgen_ros.models.flow import FlowTransformer
 from physgen_ros.models.precision import autocast, precision_report
 from physgen_ros.models.vae import StructureVAE
 from physgen_ros.sampler import PhysicsTargets, SamplerConfig, sample
-from physgen_ros.sdf import sdf_to_mesh
 from physgen_ros.sensor_file import HandSensors
 from physgen_ros.touch import contacts_in_camera, touch_tensor
 from physgen_ros.xela import TactileReadings

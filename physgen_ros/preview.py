@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from physgen_ros.data.render import SceneItem, render
+from physgen_ros.geometry.render import SceneItem, render
 from physgen_ros.pipeline import Observation, Reconstruction
 
 

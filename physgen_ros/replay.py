@@ -35,7 +35,7 @@ from rosbags.serde import SerdeError
 from msg_adapters.factory import rclpy_class
 from physgen_ros.bag_source import BagSource
 from physgen_ros.data.bags import GROUND_TRUTH_FILE, OBJECT_MESH_FILE, TOPICS
-from physgen_ros.hand_mount import pose_matrix
+from physgen_ros.geometry.transforms import pose_matrix
 from physgen_ros.observation_builder import BuilderConfig, ObservationBuilder
 from physgen_ros.pipeline import Reconstructor
 from physgen_ros.preview import write_outputs

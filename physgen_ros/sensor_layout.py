@@ -26,6 +26,7 @@ import numpy as np
 import trimesh
 import yourdfpy
 
+from physgen_ros.geometry.urdf_mesh import load_urdf
 from physgen_ros.resources import icub_model_file, resolve_package_uri, urdf_dir
 from physgen_ros.sensor_file import (
     DEFAULT_SENSOR_FILE,
@@ -34,7 +35,6 @@ from physgen_ros.sensor_file import (
     HandSensors,
     write_sensor_file,
 )
-from physgen_ros.urdf_mesh import load_urdf
 
 XELA_BITRATE = 1_000_000
 XELA_START_DATA = (7, 0)

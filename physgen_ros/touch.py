@@ -12,7 +12,7 @@ surface and maps them into the grid with the same hand pose used to voxelise the
 2. :func:`link_points_to_camera` — through the link transforms of the hand's FK
    (``HandModel.link_transforms(...)``: ``{link: (4, 4)}``, link → camera frame), so the
    contacts and the hand SDF share one pose.
-3. :func:`touch_tensor` — on a :class:`physgen_ros.grid.GridPlacement`:
+3. :func:`touch_tensor` — on a :class:`physgen_ros.geometry.grid.GridPlacement`:
 
    - ``C`` (channel 0): 1 at every voxel whose cell holds a contact point, else 0.
    - ``D`` (channel 1): for every voxel, the Euclidean distance in normalised grid units from
@@ -37,8 +37,8 @@ from typing import Any
 import numpy as np
 from scipy import ndimage
 
-from physgen_ros.grid import GridPlacement
-from physgen_ros.hand_mount import check_transform
+from physgen_ros.geometry.grid import GridPlacement
+from physgen_ros.geometry.transforms import check_transform
 from physgen_ros.sensor_file import FingertipSensor, HandSensors
 from physgen_ros.xela import TactileReadings
 

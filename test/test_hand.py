@@ -10,7 +10,11 @@ import torch
 import trimesh
 import yourdfpy
 
-from physgen_ros.grid import GridPlacement, canonical_placement, voxel_centers
+from physgen_ros.geometry.grid import GridPlacement, voxel_centers
+from physgen_ros.geometry.placement import canonical_placement
+from physgen_ros.geometry.sdf import mesh_to_sdf
+from physgen_ros.geometry.transforms import pose_matrix, se3_exp
+from physgen_ros.geometry.urdf_mesh import posed_mesh
 from physgen_ros.hand import HandDescription, HandModel
 from physgen_ros.hand_mount import (
     ICUB_HEAD_T_OPTICAL,
@@ -18,12 +22,8 @@ from physgen_ros.hand_mount import (
     KinematicMount,
     Pose,
     mount_from_dict,
-    pose_matrix,
-    se3_exp,
 )
 from physgen_ros.resources import icub_model_file, urdf_dir
-from physgen_ros.sdf import mesh_to_sdf
-from physgen_ros.urdf_mesh import posed_mesh
 
 FIXTURES = Path(__file__).parent / "fixtures"
 TWO_LINK = FIXTURES / "two_link.urdf"

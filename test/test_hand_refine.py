@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from physgen_ros.grid import GridPlacement, voxel_centers
+from physgen_ros.geometry.grid import GridPlacement, voxel_centers
 from physgen_ros.hand_refine import HandPoseRefiner, HandRefineConfig, sample_grid
 
 R = 32

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import torch
 
-from physgen_ros.grid import voxel_centers
+from physgen_ros.geometry.grid import voxel_centers
 from physgen_ros.physics import (
     contact_loss_per_sample,
     ni_loss_per_sample,

@@ -10,8 +10,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from physgen_ros.camera import Intrinsics
 from physgen_ros.data.samples import sample_observation
+from physgen_ros.geometry.camera import Intrinsics
 from physgen_ros.hand_refine import HandRefineConfig
 from physgen_ros.models.flow import FlowTransformer, flow_tiny
 from physgen_ros.models.vae import StructureVAE, vae_tiny

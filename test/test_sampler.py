@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import torch
 
-from physgen_ros.grid import voxel_centers
+from physgen_ros.geometry.grid import voxel_centers
 from physgen_ros.models.flow import FlowTransformer, flow_tiny
 from physgen_ros.models.vae import StructureVAE, vae_tiny
 from physgen_ros.sampler import (

@@ -7,6 +7,7 @@ import pytest
 import trimesh
 import yaml
 
+from physgen_ros.geometry.urdf_mesh import load_urdf
 from physgen_ros.resources import icub_model_file, urdf_dir
 from physgen_ros.sensor_file import (
     DEFAULT_SENSOR_FILE,
@@ -21,7 +22,6 @@ from physgen_ros.sensor_layout import (
     link_mesh,
     project_taxel_grid,
 )
-from physgen_ros.urdf_mesh import load_urdf
 
 
 @pytest.fixture(scope="module")

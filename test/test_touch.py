@@ -5,7 +5,7 @@ import time
 import numpy as np
 import pytest
 
-from physgen_ros.grid import GridPlacement
+from physgen_ros.geometry.grid import GridPlacement
 from physgen_ros.sensor_file import load_sensor_file
 from physgen_ros.touch import (
     NO_CONTACT_DISTANCE,
@@ -148,9 +148,9 @@ def test_centroid_contact_lies_on_the_pad(hand):
 
 
 def test_projection_onto_the_link_mesh(hand):
+    from physgen_ros.geometry.urdf_mesh import load_urdf
     from physgen_ros.resources import icub_model_file
     from physgen_ros.sensor_layout import link_mesh
-    from physgen_ros.urdf_mesh import load_urdf
 
     sensor = hand.sensor(3)
     mesh = link_mesh(load_urdf(icub_model_file("left_hand_mk3")), sensor.link)
@@ -167,8 +167,8 @@ def test_plugs_into_the_hand_model_fk(hand):
     import torch
     import trimesh
 
+    from physgen_ros.geometry.urdf_mesh import posed_mesh
     from physgen_ros.hand import HandModel
-    from physgen_ros.urdf_mesh import posed_mesh
 
     model = HandModel.from_description("icub_left_hand_mk3")
     rng = np.random.default_rng(4)

@@ -28,7 +28,7 @@ from msg_adapters.factory import RosbagsFactory, stamp_ns
 from msg_adapters.image import mask_to_image, rgb_to_image
 from msg_adapters.joint_state import positions_to_joint_state
 from msg_adapters.tactile import readings_to_pointcloud2
-from physgen_ros.camera import Intrinsics
+from physgen_ros.geometry.camera import Intrinsics
 from physgen_ros.sensor_file import HandSensors
 from physgen_ros.xela import TactileReadings
 

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from physgen_ros.data.storage import ShardedDataset
-from physgen_ros.grid import GridPlacement
+from physgen_ros.geometry.grid import GridPlacement
 
 
 def _projection(arrays: dict, placement: GridPlacement) -> np.ndarray:

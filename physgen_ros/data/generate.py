@@ -31,7 +31,7 @@ from physgen_ros.data.grasps import GraspConfig, synthesize_grasps
 from physgen_ros.data.samples import SampleConfig, grasp_samples, pretrain_samples
 from physgen_ros.data.shapes import ObjectInstance
 from physgen_ros.data.storage import shard_is_complete, write_dataset_info, write_shard
-from physgen_ros.posed_sdf import DEFAULT_SCENE_PAD_M, build_object_volume
+from physgen_ros.geometry.posed_sdf import DEFAULT_SCENE_PAD_M, build_object_volume
 
 KINDS = ("pretrain", "grasp")
 GRASP_ATTEMPTS = 3

@@ -18,10 +18,10 @@ Metadata (JSON): kind, object (family, instance id, seed), grasp and view indice
 placement (with R_g), intrinsics, ``camera_T_object`` (the ground-truth object pose),
 ``camera_T_root``, joint angles, contact taxels, occlusion ratio.
 
-Grasp scenes follow the paper's canonicalisation (``grid.canonical_placement``); pretraining
-samples the in-grid similarity of eq. (sdf_aug): the object, normalised to fit Ω, is rotated
-by the view (R_g), scaled by s_aug ~ U(0.5, 1) and shifted in-plane — built as a metric
-placement so one SDF routine (``posed_sdf.posed_mesh_sdf``) serves both kinds.
+Grasp scenes follow the paper's canonicalisation (``geometry.placement.canonical_placement``);
+pretraining samples the in-grid similarity of eq. (sdf_aug): the object, normalised to fit Ω,
+is rotated by the view (R_g), scaled by s_aug ~ U(0.5, 1) and shifted in-plane — built as a
+metric placement so one SDF routine (``posed_sdf.posed_mesh_sdf``) serves both kinds.
 """
 
 from __future__ import annotations
@@ -32,15 +32,16 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import torch
 
-from physgen_ros.camera import Intrinsics
 from physgen_ros.conditioning import build_conditioning, footprint_box_px
 from physgen_ros.data.catalog import mesh_object_meta
 from physgen_ros.data.grasps import Grasp
-from physgen_ros.data.render import SceneItem, render, sample_view
 from physgen_ros.data.shapes import ObjectInstance
-from physgen_ros.grid import GridPlacement, canonical_placement, sample_similarity, usable_limit
+from physgen_ros.geometry.camera import Intrinsics
+from physgen_ros.geometry.grid import GridPlacement
+from physgen_ros.geometry.placement import canonical_placement, sample_similarity, usable_limit
+from physgen_ros.geometry.posed_sdf import ObjectVolume, posed_mesh_sdf
+from physgen_ros.geometry.render import SceneItem, look_at, render
 from physgen_ros.hand import HandModel
-from physgen_ros.posed_sdf import ObjectVolume, posed_mesh_sdf
 from physgen_ros.sensor_file import HandSensors
 from physgen_ros.touch import link_points_to_camera
 
@@ -102,6 +103,30 @@ def _object_meta(obj: ObjectInstance) -> dict:
     if obj.family == "mesh_folder":
         return mesh_object_meta(obj)
     return {"family": obj.family, "instance_id": obj.instance_id}
+
+
+def sample_view(
+    rng: np.random.Generator,
+    target: np.ndarray,
+    distance_range: tuple[float, float] = (0.25, 0.6),
+    up: np.ndarray = (0.0, 0.0, 1.0),
+) -> np.ndarray:
+    """A random camera pose T_world_camera looking at ``target`` from a uniform direction.
+
+    The distance [m] is uniform in ``distance_range`` (egocentric: a held object 25–60 cm from
+    the head camera). Directions within ~8° of ±up are redrawn (look-at is ill-posed there).
+    """
+    lo, hi = distance_range
+    if not 0.0 < lo <= hi:
+        raise ValueError(f"distance_range must satisfy 0 < low ≤ high, got {distance_range}")
+    up = np.asarray(up, dtype=np.float64)
+    up = up / np.linalg.norm(up)
+    while True:
+        d = rng.normal(size=3)
+        d /= np.linalg.norm(d)
+        if abs(d @ up) < 0.99:
+            break
+    return look_at(np.asarray(target, dtype=np.float64) + rng.uniform(lo, hi) * d, target, up)
 
 
 def grasp_samples(

@@ -20,9 +20,9 @@ from typing import Any
 import numpy as np
 from scipy import ndimage
 
-from physgen_ros.camera import Intrinsics
-from physgen_ros.grid import GridPlacement
-from physgen_ros.lifted import LIFTED_CHANNELS, hull_mask, lifted_evidence
+from physgen_ros.geometry.camera import Intrinsics
+from physgen_ros.geometry.grid import GridPlacement
+from physgen_ros.geometry.lifted import LIFTED_CHANNELS, hull_mask, lifted_evidence
 
 
 def occupancy_to_sdf(occupied: np.ndarray) -> np.ndarray:

@@ -33,10 +33,10 @@ def bench_hand_sdf(repeats: int = 20, seed: int = 0, hand: str = "icub_left_hand
     ``sign_agreement`` (worst of three poses, fraction of all voxels), ``grid_mean_abs_err_voxels``
     (worst, all voxels), ``reference_ms`` (mesh2sdf reference, for scale), plus machine facts.
     """
-    from physgen_ros.grid import canonical_placement
+    from physgen_ros.geometry.placement import canonical_placement
+    from physgen_ros.geometry.sdf import mesh_to_sdf
+    from physgen_ros.geometry.urdf_mesh import posed_mesh
     from physgen_ros.hand import HandModel
-    from physgen_ros.sdf import mesh_to_sdf
-    from physgen_ros.urdf_mesh import posed_mesh
 
     if repeats < 1:
         raise ValueError(f"repeats must be ≥ 1, got {repeats}")

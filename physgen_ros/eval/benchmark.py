@@ -41,10 +41,10 @@ def time_calls(fn: Callable[[], object], repeats: int, warmup: int = 1) -> np.nd
 
 def bench_sdf(repeats: int = 5) -> dict:
     """64³ SDF of the iCub mk3 left hand mesh (icub-models, ~40k faces) on a tight placement."""
-    from physgen_ros.grid import canonical_placement
+    from physgen_ros.geometry.placement import canonical_placement
+    from physgen_ros.geometry.sdf import mesh_to_sdf
+    from physgen_ros.geometry.urdf_mesh import load_urdf, posed_mesh
     from physgen_ros.resources import icub_model_file
-    from physgen_ros.sdf import mesh_to_sdf
-    from physgen_ros.urdf_mesh import load_urdf, posed_mesh
 
     mesh = posed_mesh(load_urdf(icub_model_file("left_hand_mk3")))
     placement = canonical_placement(mesh.vertices, mesh.vertices.mean(axis=0, keepdims=True))
@@ -132,12 +132,12 @@ def bench_stage_a(checkpoint: str | None = None, repeats: int = 3) -> dict:
     from physgen_ros.data.grasps import GraspConfig, synthesize_grasps
     from physgen_ros.data.samples import SampleConfig, grasp_samples, sample_observation
     from physgen_ros.data.shapes import make_object
+    from physgen_ros.geometry.posed_sdf import build_object_volume
     from physgen_ros.hand import HandModel
     from physgen_ros.models.flow import FlowTransformer, flow_small
     from physgen_ros.models.precision import BF16_FLAGS, cpu_flags, precision_report
     from physgen_ros.models.vae import StructureVAE, vae_small
     from physgen_ros.pipeline import Reconstructor
-    from physgen_ros.posed_sdf import build_object_volume
     from physgen_ros.sensor_file import load_sensor_file
 
     hand = HandModel.from_description()

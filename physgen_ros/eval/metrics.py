@@ -66,8 +66,8 @@ from physgen_ros.eval.pose_metrics import (
     icp_rotation_error,
     object_diameter,
 )
-from physgen_ros.grid import GridPlacement
-from physgen_ros.sdf import check_mesh, check_sdf_grid
+from physgen_ros.geometry.grid import GridPlacement
+from physgen_ros.geometry.sdf import check_mesh, check_sdf_grid
 
 FSCORE_THRESHOLD = 0.02
 N_SURFACE_POINTS = 20_000

@@ -30,8 +30,8 @@ import numpy as np
 from scipy.spatial import ConvexHull, QhullError, cKDTree
 from scipy.spatial.distance import pdist
 
-from physgen_ros.grid import check_rotation
-from physgen_ros.sdf import check_mesh
+from physgen_ros.geometry.grid import check_rotation
+from physgen_ros.geometry.sdf import check_mesh
 
 ADDS_THRESHOLD = 0.1
 ICP_MAX_ITERATIONS = 100

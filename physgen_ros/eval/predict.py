@@ -19,8 +19,8 @@ import numpy as np
 
 from physgen_ros.eval.baseline import geometric_baseline
 from physgen_ros.eval.metrics import interpenetration_volume_cm3, mean_contact_residual_mm
-from physgen_ros.grid import GridPlacement
-from physgen_ros.sdf import sdf_to_mesh
+from physgen_ros.geometry.grid import GridPlacement
+from physgen_ros.geometry.sdf import sdf_to_mesh
 
 
 @dataclass(frozen=True, eq=False)

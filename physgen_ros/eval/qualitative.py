@@ -2,7 +2,7 @@
 
 One row per sample (up to N, spread over the occlusion bins by :func:`pick_spread`), columns:
 the input RGB with the object mask outlined, each method's mesh, the ground truth. Every mesh
-is ray cast from the sample's camera (:func:`physgen_ros.data.render.render`, the data
+is ray cast from the sample's camera (:func:`physgen_ros.geometry.render.render`, the data
 engine's renderer), so all columns share the input's view; each row is cropped to one square
 around the visible object and the ground truth's projection. Predictions are the clean-input
 ones of the first seed.
@@ -17,8 +17,8 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from physgen_ros.camera import Intrinsics
-from physgen_ros.data.render import RenderConfig, SceneItem, render
+from physgen_ros.geometry.camera import Intrinsics
+from physgen_ros.geometry.render import RenderConfig, SceneItem, render
 
 CELL_INCHES = 2.0
 DPI = 80

@@ -11,7 +11,7 @@ linearly embedded, given fixed 3D sin-cos positions, and run through blocks of
     → cross-attention to hand/touch tokens (same form; skipped when there are none)
     → adaLN-zero MLP (tanh GELU),
 
-with, when ``lifted`` is on (beyond the paper; ``physgen_ros.lifted``), the lifted mask
+with, when ``lifted`` is on (beyond the paper; ``physgen_ros.geometry.lifted``), the lifted mask
 evidence ``(N, 4, 64, 64, 64)`` encoded by a small 3D CNN down to the latent lattice,
 patchified like the latents and added to the input tokens through a zero-initialised linear.
 Choice: an additive, voxel-aligned stream rather than a third cross-attention — each latent
@@ -377,8 +377,8 @@ class FlowTransformer(nn.Module):
         x_{0,h} ``(N, 8, 16, 16, 16)``; ``touch`` T = [C, D] ``(N, 2, 64, 64, 64)``. Streams a
         config disables (vision-only, no-touch) ignore their inputs, so one data pipeline
         serves every ablation; ``hand_latent=None`` skips the hand stream, ``touch=None`` uses
-        x_{0,h} alone. ``lifted`` ``(N, 4, 64, 64, 64)`` (``physgen_ros.lifted``) is required by
-        a model with the lifted stream and ignored by one without.
+        x_{0,h} alone. ``lifted`` ``(N, 4, 64, 64, 64)`` (``physgen_ros.geometry.lifted``) is
+        required by a model with the lifted stream and ignored by one without.
         """
         tokens, bias = self.image_encoder(image, object_mask, hand_mask)  # (N, Li, Ci), (N, Li)
         hand = None

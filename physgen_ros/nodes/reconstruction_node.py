@@ -72,7 +72,7 @@ from visualization_msgs.msg import Marker
 
 from msg_adapters.deferred import Deferred
 from msg_adapters.reconstruction import mesh_to_marker_cdr, mesh_to_shape_msg_cdr, pose_to_msg
-from physgen_ros.hand_mount import pose_matrix
+from physgen_ros.geometry.transforms import pose_matrix
 from physgen_ros.models.precision import precision_report
 from physgen_ros.nodes.main_thread_jobs import MainThreadJobs
 from physgen_ros.nodes.unheard import unheard_publishers

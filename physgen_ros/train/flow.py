@@ -55,10 +55,10 @@ import torch.nn.functional as F
 from torch import nn
 from torch.utils.data import Dataset
 
-from physgen_ros.camera import Intrinsics
 from physgen_ros.data.storage import ShardedDataset
-from physgen_ros.grid import GridPlacement
-from physgen_ros.lifted import lifted_evidence
+from physgen_ros.geometry.camera import Intrinsics
+from physgen_ros.geometry.grid import GridPlacement
+from physgen_ros.geometry.lifted import lifted_evidence
 from physgen_ros.models.checkpoint import load_checkpoint
 from physgen_ros.models.flow import (
     FLOW_PRESETS,
@@ -330,7 +330,7 @@ class FlowExamples(Dataset):
     ``(C, r, r, r)``, ``touch`` T = [C, D] ``(2, R, R, R)`` on the sample's placement at the
     VAE resolution R, and (``hand_sdf=True``) ``hand_sdf`` ``(1, R, R, R)``; with
     ``lifted=True`` (both stages) ``lifted`` ``(4, R, R, R)``, the lifted mask evidence of the
-    sample's raw masks, intrinsics and placement (``physgen_ros.lifted``, the function the
+    sample's raw masks, intrinsics and placement (``physgen_ros.geometry.lifted``, the function the
     live path calls).
 
     Parameters
@@ -418,7 +418,7 @@ def sample_lifted_evidence(
     arrays: dict[str, np.ndarray], meta: dict, placement: GridPlacement
 ) -> np.ndarray:
     """The lifted evidence of a stored sample (raw masks, intrinsics; ``placement`` at the
-    resolution wanted): the same :func:`~physgen_ros.lifted.lifted_evidence` call as the
+    resolution wanted): the same :func:`~physgen_ros.geometry.lifted.lifted_evidence` call as the
     live path's."""
     return lifted_evidence(
         arrays["object_mask"], arrays.get("hand_mask"), Intrinsics(**meta["intrinsics"]), placement

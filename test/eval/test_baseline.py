@@ -4,10 +4,10 @@ import numpy as np
 import pytest
 import trimesh
 
-from physgen_ros.camera import Intrinsics
-from physgen_ros.data.render import SceneItem, render
 from physgen_ros.eval.baseline import geometric_baseline, occupancy_to_sdf
-from physgen_ros.grid import GridPlacement
+from physgen_ros.geometry.camera import Intrinsics
+from physgen_ros.geometry.grid import GridPlacement
+from physgen_ros.geometry.render import SceneItem, render
 
 
 def test_occupancy_to_sdf_of_a_box():

@@ -45,7 +45,7 @@ from physgen_ros.eval.pose_metrics import (
     object_diameter,
     rotation_angle_deg,
 )
-from physgen_ros.grid import GridPlacement
+from physgen_ros.geometry.grid import GridPlacement
 
 CENTER = np.array([0.02, -0.01, 0.40])  # a hand-held object ~40 cm in front of the camera
 # The rotation tests use a generic axis: no symmetry plane of the box contains it.
@@ -201,7 +201,7 @@ def test_column_parity_through_edges_and_vertices():
 def test_column_parity_equals_the_winding_number_on_a_noisy_mesh():
     from scipy import ndimage
 
-    from physgen_ros.sdf import sdf_to_mesh_normalized
+    from physgen_ros.geometry.sdf import sdf_to_mesh_normalized
 
     rng = np.random.default_rng(3)
     u = np.linspace(-1, 1, 32)

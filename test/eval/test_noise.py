@@ -8,7 +8,7 @@ import pytest
 from physgen_ros.data.samples import sample_observation
 from physgen_ros.eval.noise import NoiseSpec, noise_rng, perturb_mask, perturb_observation
 from physgen_ros.eval.predict import HandCache, predict_baseline
-from physgen_ros.grid import GridPlacement
+from physgen_ros.geometry.grid import GridPlacement
 
 
 @pytest.fixture(scope="module")

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import torch
 
-from physgen_ros.grid import voxel_centers
+from physgen_ros.geometry.grid import voxel_centers
 from physgen_ros.models.vae import VAE_PRESETS, StructureVAE, VAEConfig, vae_tiny
 from physgen_ros.models.vae_loss import (
     VAELossConfig,

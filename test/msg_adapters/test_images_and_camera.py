@@ -19,7 +19,7 @@ from msg_adapters.image import (
     rgb_to_image,
 )
 from msg_adapters.joint_state import joint_state_to_positions, positions_to_joint_state
-from physgen_ros.camera import Intrinsics
+from physgen_ros.geometry.camera import Intrinsics
 
 TS = get_typestore(Stores.ROS2_JAZZY)
 FACTORIES = {"rclpy": RclpyFactory(), "rosbags": RosbagsFactory(TS)}

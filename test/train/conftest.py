@@ -5,7 +5,7 @@ import pytest
 import torch
 
 from physgen_ros.data.storage import write_shard
-from physgen_ros.grid import voxel_centers
+from physgen_ros.geometry.grid import voxel_centers
 from physgen_ros.train.config import load_config
 from physgen_ros.train.vae import VAETrainConfig
 

@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 import torch
 
-from physgen_ros.camera import Intrinsics
 from physgen_ros.data.storage import ShardedDataset, shard_paths, write_shard
-from physgen_ros.grid import GridPlacement
-from physgen_ros.lifted import lifted_evidence
+from physgen_ros.geometry.camera import Intrinsics
+from physgen_ros.geometry.grid import GridPlacement
+from physgen_ros.geometry.lifted import lifted_evidence
 from physgen_ros.models.checkpoint import load_checkpoint, save_checkpoint
 from physgen_ros.models.vae import StructureVAE, VAEConfig
 from physgen_ros.train.config import load_config

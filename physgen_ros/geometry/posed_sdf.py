@@ -5,9 +5,9 @@ computed once, "resampled into the posed grid by inverse mapping grid centers th
 applied transform, while the sign is recovered from the posed mesh using winding numbers.
 Near the surface, distances are refined with exact point-to-mesh queries". Here:
 
-1. the canonical volume is a :class:`~physgen_ros.hand_sdf.LinkSDF` of the object in its own
-   frame, padded generously so the whole scene grid falls inside it (beyond it the field
-   continues as an upper bound of the distance);
+1. the canonical volume is a :class:`~physgen_ros.geometry.link_sdf.LinkSDF` of the object in
+   its own frame, padded generously so the whole scene grid falls inside it (beyond it the
+   field continues as an upper bound of the distance);
 2. grid centres are mapped into the object frame and the volume is sampled trilinearly;
 3. where the sampled value is near the surface (within the band plus the interpolation error of
    the volume), the distance is replaced by the exact point-to-mesh distance and the sign by
@@ -28,10 +28,10 @@ import numpy as np
 import torch
 import trimesh
 
-from physgen_ros.grid import GridPlacement
-from physgen_ros.hand_mount import check_transform
-from physgen_ros.hand_sdf import LinkSDF, build_link_sdf
-from physgen_ros.sdf import DEFAULT_BAND_VOXELS, check_mesh
+from physgen_ros.geometry.grid import GridPlacement
+from physgen_ros.geometry.link_sdf import LinkSDF, build_link_sdf
+from physgen_ros.geometry.sdf import DEFAULT_BAND_VOXELS, check_mesh
+from physgen_ros.geometry.transforms import check_transform
 
 # Enough room around an object for the whole hand–object scene grid (the iCub hand reaches
 # ~0.17 m from its palm root).

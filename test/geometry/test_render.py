@@ -7,10 +7,11 @@ import pytest
 import trimesh
 from scipy.spatial import ConvexHull
 
-from physgen_ros.camera import Intrinsics
 from physgen_ros.data.appearance import Appearance
-from physgen_ros.data.render import RenderConfig, SceneItem, look_at, render, sample_view
+from physgen_ros.data.samples import sample_view
 from physgen_ros.data.shapes import make_object
+from physgen_ros.geometry.camera import Intrinsics
+from physgen_ros.geometry.render import RenderConfig, SceneItem, look_at, render
 
 CAM = Intrinsics(width=160, height=120, fx=150.0, fy=140.0, cx=79.5, cy=59.5)
 

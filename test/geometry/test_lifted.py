@@ -4,9 +4,9 @@ hand, voxels outside the image."""
 import numpy as np
 import pytest
 
-from physgen_ros.camera import Intrinsics
-from physgen_ros.grid import GridPlacement
-from physgen_ros.lifted import LIFTED_CHANNELS, lifted_evidence
+from physgen_ros.geometry.camera import Intrinsics
+from physgen_ros.geometry.grid import GridPlacement
+from physgen_ros.geometry.lifted import LIFTED_CHANNELS, lifted_evidence
 
 INTR = Intrinsics.from_fov(160, 120, 60.0)
 CENTRE = np.array([0.01, -0.005, 0.4])

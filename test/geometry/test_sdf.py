@@ -6,8 +6,8 @@ import trimesh
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
-from physgen_ros.grid import GridPlacement, voxel_centers
-from physgen_ros.sdf import (
+from physgen_ros.geometry.grid import GridPlacement, voxel_centers
+from physgen_ros.geometry.sdf import (
     mesh_to_sdf,
     mesh_to_sdf_normalized,
     sdf_to_mesh,

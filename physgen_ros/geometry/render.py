@@ -4,11 +4,11 @@ Conventions
 -----------
 - Camera optical frame (REP 103): x right, y down, z forward, metres. The camera sits at the
   origin looking along +z.
-- Pinhole model: ``physgen_ros.camera.Intrinsics`` (OpenCV/ROS ``camera_info`` conventions):
-  a point (x, y, z) projects to ``u = fx x / z + cx``, ``v = fy y / z + cy``, and pixel
-  (row v, column u) has its *centre* at integer (u, v): the ray of pixel [v, u] passes through
-  ((u − cx) / fx, (v − cy) / fy, 1). So the K of a ROS CameraInfo can be used as is; a centred
-  principal point is (W − 1) / 2. One ray per pixel (no anti-aliasing).
+- Pinhole model: ``physgen_ros.geometry.camera.Intrinsics`` (OpenCV/ROS ``camera_info``
+  conventions): a point (x, y, z) projects to ``u = fx x / z + cx``, ``v = fy y / z + cy``,
+  and pixel (row v, column u) has its *centre* at integer (u, v): the ray of pixel [v, u]
+  passes through ((u − cx) / fx, (v − cy) / fy, 1). So the K of a ROS CameraInfo can be used
+  as is; a centred principal point is (W − 1) / 2. One ray per pixel (no anti-aliasing).
 - Images are ``[row v, column u]``; ``depth`` is the camera-frame z [m] of the first hit,
   **0 where no surface is hit** (the ROS depth-image convention for "no reading").
 - ``instance`` is 0 for background and ``k + 1`` for ``items[k]``.
@@ -28,13 +28,13 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 import trimesh
 
-from physgen_ros.camera import Intrinsics
-from physgen_ros.data.appearance import Appearance
-from physgen_ros.hand_mount import check_transform
+from physgen_ros.geometry.camera import Intrinsics
+from physgen_ros.geometry.transforms import check_transform
 
 ROLES = ("object", "hand")
 
@@ -61,28 +61,15 @@ def look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray = (0.0, 0.0, 1.0
     return pose
 
 
-def sample_view(
-    rng: np.random.Generator,
-    target: np.ndarray,
-    distance_range: tuple[float, float] = (0.25, 0.6),
-    up: np.ndarray = (0.0, 0.0, 1.0),
-) -> np.ndarray:
-    """A random camera pose T_world_camera looking at ``target`` from a uniform direction.
+class SurfaceColors(Protocol):
+    """Surface colours evaluated at ray hits (e.g. ``data.appearance.Appearance``)."""
 
-    The distance [m] is uniform in ``distance_range`` (egocentric: a held object 25–60 cm from
-    the head camera). Directions within ~8° of ±up are redrawn (look-at is ill-posed there).
-    """
-    lo, hi = distance_range
-    if not 0.0 < lo <= hi:
-        raise ValueError(f"distance_range must satisfy 0 < low ≤ high, got {distance_range}")
-    up = np.asarray(up, dtype=np.float64)
-    up = up / np.linalg.norm(up)
-    while True:
-        d = rng.normal(size=3)
-        d /= np.linalg.norm(d)
-        if abs(d @ up) < 0.99:
-            break
-    return look_at(np.asarray(target, dtype=np.float64) + rng.uniform(lo, hi) * d, target, up)
+    def colors_at(
+        self, mesh: trimesh.Trimesh, points: np.ndarray, face_index: np.ndarray
+    ) -> np.ndarray:
+        """RGB in [0, 1] ``(N, 3)`` at hit ``points`` ``(N, 3)`` [m, mesh frame] on faces
+        ``face_index`` ``(N,)``."""
+        ...
 
 
 @dataclass(frozen=True, eq=False)
@@ -97,14 +84,15 @@ class SceneItem:
         Rigid transform T_camera_item: item frame → camera optical frame.
     role : str
         ``"object"`` or ``"hand"`` (any occluder counted in the hand mask).
-    appearance : Appearance, optional
-        Surface colours; None → ``RenderConfig.hand_color`` / ``object_color``.
+    appearance : SurfaceColors, optional
+        Surface colours (``data.appearance.Appearance``); None → ``RenderConfig.hand_color``
+        / ``object_color``.
     """
 
     mesh: trimesh.Trimesh
     pose: np.ndarray
     role: str = "object"
-    appearance: Appearance | None = None
+    appearance: SurfaceColors | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.mesh, trimesh.Trimesh) or len(self.mesh.faces) == 0:
@@ -269,7 +257,7 @@ def render(
     """
     cfg = RenderConfig() if config is None else config
     if not isinstance(camera, Intrinsics):
-        raise ValueError("camera must be a physgen_ros.camera.Intrinsics")
+        raise ValueError("camera must be a physgen_ros.geometry.camera.Intrinsics")
     if not 0 < len(items) < 65536:
         raise ValueError(f"need 1–65535 scene items, got {len(items)}")
     n_pix = camera.width * camera.height

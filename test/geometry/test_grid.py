@@ -5,13 +5,8 @@ import pytest
 import torch
 from scipy.spatial.transform import Rotation
 
-from physgen_ros.grid import (
-    GridPlacement,
-    canonical_placement,
-    sample_similarity,
-    usable_limit,
-    voxel_centers,
-)
+from physgen_ros.geometry.grid import GridPlacement, voxel_centers
+from physgen_ros.geometry.placement import canonical_placement, sample_similarity, usable_limit
 
 
 @pytest.fixture

@@ -31,8 +31,8 @@ from typing import Any
 import cv2
 import numpy as np
 
-from physgen_ros.camera import Intrinsics
-from physgen_ros.grid import GridPlacement
+from physgen_ros.geometry.camera import Intrinsics
+from physgen_ros.geometry.grid import GridPlacement
 
 LIFTED_CHANNELS = ("visible", "hidden", "free", "outside")
 # in front of the camera: the same 1 mm as the baseline used

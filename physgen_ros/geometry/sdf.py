@@ -24,7 +24,7 @@ import torch
 import torch.nn.functional as F
 from skimage import measure
 
-from physgen_ros.grid import GridPlacement, check_rotation, voxel_centers
+from physgen_ros.geometry.grid import GridPlacement, check_rotation, voxel_centers
 
 DEFAULT_BAND_VOXELS = 2.0
 
@@ -159,7 +159,7 @@ def similarity_resample(
     (R, R, R) float32 ndarray. Where the pre-image ``R_gᵀ(x − t)/s`` falls outside Ω the
     canonical field is extended by its boundary value plus the distance to Ω: positive, and
     an upper bound of the true distance (a distance field is 1-Lipschitz). Callers keep the
-    surface inside Ω (``grid.sample_similarity`` clips the scale for that).
+    surface inside Ω (``placement.sample_similarity`` clips the scale for that).
     """
     s = check_sdf_grid(sdf)
     scale = float(scale)

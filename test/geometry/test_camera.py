@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from physgen_ros.camera import Intrinsics
+from physgen_ros.geometry.camera import Intrinsics
 
 
 def test_projection_and_rays_are_consistent():
