@@ -56,7 +56,7 @@ def _cmd_data_to_bag(args: argparse.Namespace) -> int:
     from physgen_ros.data.bags import sample_to_bag
     from physgen_ros.data.catalog import rebuild_object
     from physgen_ros.data.storage import ShardedDataset
-    from physgen_ros.hand import HandDescription
+    from physgen_ros.hand.description import HandDescription
     from physgen_ros.sensor_file import load_sensor_file
 
     folder, _, index = args.sample.partition(":")

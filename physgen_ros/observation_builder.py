@@ -21,7 +21,7 @@ from msg_adapters.deferred import message_stamp_ns, resolve
 from msg_adapters.image import image_to_mask, image_to_rgb
 from msg_adapters.joint_state import joint_state_to_positions
 from msg_adapters.tactile import pointcloud2_to_readings
-from physgen_ros.hand import HandModel
+from physgen_ros.hand.model import HandModel
 from physgen_ros.pipeline import Observation
 from physgen_ros.sync import ApproximateTimeSync, LatestBefore, StaleInput
 
@@ -47,7 +47,7 @@ class ObservationBuilder:
     """Buffers of one robot's inputs; ``mount`` maps joint_states to ``camera_T_root``.
 
     ``mount`` is a fixed (4, 4) ``camera_T_root`` or an object with ``transform(joints)``
-    (``hand_mount.FixedMount`` / ``KinematicMount``).
+    (``hand.mount.FixedMount`` / ``KinematicMount``).
     """
 
     def __init__(self, hand: HandModel, mount: Any, cfg: BuilderConfig | None = None) -> None:

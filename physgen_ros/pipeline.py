@@ -41,7 +41,7 @@ from physgen_ros.geometry.placement import placement_from_masks
 from physgen_ros.geometry.render import SceneItem, render
 from physgen_ros.geometry.sdf import sdf_to_mesh
 from physgen_ros.geometry.transforms import check_transform
-from physgen_ros.hand import HandModel
+from physgen_ros.hand.model import HandModel
 from physgen_ros.hand_refine import HandPoseRefiner
 from physgen_ros.models.flow import FlowTransformer
 from physgen_ros.models.precision import autocast, precision_report

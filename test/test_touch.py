@@ -168,7 +168,7 @@ def test_plugs_into_the_hand_model_fk(hand):
     import trimesh
 
     from physgen_ros.geometry.urdf_mesh import posed_mesh
-    from physgen_ros.hand import HandModel
+    from physgen_ros.hand.model import HandModel
 
     model = HandModel.from_description("icub_left_hand_mk3")
     rng = np.random.default_rng(4)

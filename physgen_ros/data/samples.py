@@ -41,7 +41,7 @@ from physgen_ros.geometry.grid import GridPlacement
 from physgen_ros.geometry.placement import canonical_placement, sample_similarity, usable_limit
 from physgen_ros.geometry.posed_sdf import ObjectVolume, posed_mesh_sdf
 from physgen_ros.geometry.render import SceneItem, look_at, render
-from physgen_ros.hand import HandModel
+from physgen_ros.hand.model import HandModel
 from physgen_ros.sensor_file import HandSensors
 from physgen_ros.touch import link_points_to_camera
 

@@ -36,7 +36,7 @@ def bench_hand_sdf(repeats: int = 20, seed: int = 0, hand: str = "icub_left_hand
     from physgen_ros.geometry.placement import canonical_placement
     from physgen_ros.geometry.sdf import mesh_to_sdf
     from physgen_ros.geometry.urdf_mesh import posed_mesh
-    from physgen_ros.hand import HandModel
+    from physgen_ros.hand.model import HandModel
 
     if repeats < 1:
         raise ValueError(f"repeats must be ≥ 1, got {repeats}")

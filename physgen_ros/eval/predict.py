@@ -45,7 +45,7 @@ class HandCache:
 
     def get(self, name: str) -> Any:
         if name not in self._models:
-            from physgen_ros.hand import HandModel
+            from physgen_ros.hand.model import HandModel
 
             self._models[name] = HandModel.from_description(name)
         return self._models[name]

@@ -1,7 +1,7 @@
 """Loading URDFs with their meshes, and the posed visual mesh of a robot as one trimesh.
 
 This is the slow, exact reference path (a full mesh at a joint configuration). The live path
-uses ``hand.HandModel``'s precomputed per-link SDFs instead.
+uses ``hand.model.HandModel``'s precomputed per-link SDFs instead.
 """
 
 from __future__ import annotations

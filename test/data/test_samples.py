@@ -15,7 +15,7 @@ from physgen_ros.data.shapes import rebuild_object
 from physgen_ros.data.storage import ShardedDataset
 from physgen_ros.geometry.grid import GridPlacement
 from physgen_ros.geometry.sdf import mesh_to_sdf
-from physgen_ros.hand import HandDescription
+from physgen_ros.hand.description import HandDescription
 from physgen_ros.sensor_file import load_sensor_file
 
 FAST = dict(

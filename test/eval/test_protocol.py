@@ -25,7 +25,7 @@ from physgen_ros.eval.protocol import (
     run_eval,
 )
 from physgen_ros.eval.qualitative import CELL_PX, pick_spread
-from physgen_ros.hand import HandModel
+from physgen_ros.hand.model import HandModel
 from physgen_ros.models.checkpoint import save_checkpoint
 from physgen_ros.models.flow import FlowTransformer, flow_tiny
 from physgen_ros.models.vae import StructureVAE, vae_tiny

@@ -15,8 +15,9 @@ from physgen_ros.geometry.placement import canonical_placement
 from physgen_ros.geometry.sdf import mesh_to_sdf
 from physgen_ros.geometry.transforms import pose_matrix, se3_exp
 from physgen_ros.geometry.urdf_mesh import posed_mesh
-from physgen_ros.hand import HandDescription, HandModel
-from physgen_ros.hand_mount import (
+from physgen_ros.hand.description import HandDescription
+from physgen_ros.hand.model import HandModel
+from physgen_ros.hand.mount import (
     ICUB_HEAD_T_OPTICAL,
     FixedMount,
     KinematicMount,
@@ -25,7 +26,7 @@ from physgen_ros.hand_mount import (
 )
 from physgen_ros.resources import icub_model_file, urdf_dir
 
-FIXTURES = Path(__file__).parent / "fixtures"
+FIXTURES = Path(__file__).parent.parent / "fixtures"
 TWO_LINK = FIXTURES / "two_link.urdf"
 
 
