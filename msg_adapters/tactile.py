@@ -35,7 +35,7 @@ import numpy as np
 
 from msg_adapters.factory import RclpyFactory, header
 from msg_adapters.factory import stamp_ns as header_stamp_ns
-from physgen_ros.xela import TactileReadings
+from physgen_ros.touch.xela import TactileReadings
 
 # PointField datatype constants (sensor_msgs/PointField), kept here so parsing needs no ROS.
 _INT8, _UINT8, _INT16, _UINT16, _INT32, _UINT32, _FLOAT32, _FLOAT64 = range(1, 9)

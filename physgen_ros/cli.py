@@ -57,7 +57,7 @@ def _cmd_data_to_bag(args: argparse.Namespace) -> int:
     from physgen_ros.data.catalog import rebuild_object
     from physgen_ros.data.storage import ShardedDataset
     from physgen_ros.hand.description import HandDescription
-    from physgen_ros.sensor_file import load_sensor_file
+    from physgen_ros.touch.sensor_file import load_sensor_file
 
     folder, _, index = args.sample.partition(":")
     arrays, meta = ShardedDataset(folder)[int(index or 0)]

@@ -199,8 +199,8 @@ class HandPoseRefiner:
 
     def contact_grid(self, like: torch.Tensor) -> torch.Tensor:
         """The contact occupancy C of the moved contacts, shaped and typed as ``like``
-        ``(1, 1, R, R, R)`` (voxels as ``touch.contact_voxels``; ``like`` itself when nothing
-        moved or there are no contacts)."""
+        ``(1, 1, R, R, R)`` (voxels as ``touch.contacts.contact_voxels``; ``like`` itself when
+        nothing moved or there are no contacts)."""
         if not len(self.contact_points) or not torch.any(self.xi != 0):
             return like
         r = self.placement.resolution

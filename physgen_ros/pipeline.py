@@ -10,7 +10,7 @@ Steps (paper: "Real-world Dataset" for the placement, "Physical guidance at infe
    fingertip centroid centred in z;
 4. the conditioning canvas, hand SDF, hand latent, touch tensor and (models with the lifted
    stream) the lifted mask evidence, with the functions the data engine uses
-   (``conditioning``, ``HandModel.posed_sdf``, ``touch.touch_tensor``, ``lifted``);
+   (``conditioning``, ``HandModel.posed_sdf``, ``touch.contacts.touch_tensor``, ``lifted``);
 5. guided sampling (``sampler.sample``, best of K seeds), decoding, marching cubes;
 6. the mesh in metres in the camera frame, its pose, and the physical residuals.
 
@@ -47,9 +47,9 @@ from physgen_ros.models.flow import FlowTransformer
 from physgen_ros.models.precision import autocast, precision_report
 from physgen_ros.models.vae import StructureVAE
 from physgen_ros.sampler import PhysicsTargets, SamplerConfig, sample
-from physgen_ros.sensor_file import HandSensors
-from physgen_ros.touch import contacts_in_camera, touch_tensor
-from physgen_ros.xela import TactileReadings
+from physgen_ros.touch.contacts import contacts_in_camera, touch_tensor
+from physgen_ros.touch.sensor_file import HandSensors
+from physgen_ros.touch.xela import TactileReadings
 
 DEFAULT_SEED = 42  # the paper's default seed for qualitative results
 
@@ -197,7 +197,7 @@ class Reconstructor:
         import json
 
         from physgen_ros.models.checkpoint import load_checkpoint
-        from physgen_ros.sensor_file import load_sensor_file
+        from physgen_ros.touch.sensor_file import load_sensor_file
 
         path = Path(path)
         meta_path = path / "stage_a.json"

@@ -23,7 +23,7 @@ def grasp_sample():
     from physgen_ros.data.shapes import make_object
     from physgen_ros.geometry.posed_sdf import build_object_volume
     from physgen_ros.hand.model import HandModel
-    from physgen_ros.sensor_file import load_sensor_file
+    from physgen_ros.touch.sensor_file import load_sensor_file
 
     torch.manual_seed(0)
     torch.set_num_threads(1)

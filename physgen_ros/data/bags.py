@@ -29,8 +29,8 @@ from msg_adapters.image import mask_to_image, rgb_to_image
 from msg_adapters.joint_state import positions_to_joint_state
 from msg_adapters.tactile import readings_to_pointcloud2
 from physgen_ros.geometry.camera import Intrinsics
-from physgen_ros.sensor_file import HandSensors
-from physgen_ros.xela import TactileReadings
+from physgen_ros.touch.sensor_file import HandSensors
+from physgen_ros.touch.xela import TactileReadings
 
 TOPICS = {
     "image": ("camera/image", "sensor_msgs/msg/Image"),

@@ -28,7 +28,7 @@ from physgen_ros.geometry.grid import GridPlacement
 from physgen_ros.geometry.posed_sdf import build_object_volume
 from physgen_ros.geometry.sdf import sdf_to_mesh
 from physgen_ros.hand.model import HandModel
-from physgen_ros.sensor_file import load_sensor_file
+from physgen_ros.touch.sensor_file import load_sensor_file
 
 DEMO_FAMILY, DEMO_SEED = "mug", 7
 

@@ -105,7 +105,7 @@ _WORKER: dict = {}
 def _worker_init(cfg: GenerateConfig) -> None:
     torch.set_num_threads(1)
     from physgen_ros.hand.model import HandModel
-    from physgen_ros.sensor_file import load_sensor_file
+    from physgen_ros.touch.sensor_file import load_sensor_file
 
     hand = HandModel.from_description(cfg.hand)
     sensors_file = hand.description.sensors_path() if hand.description is not None else None

@@ -33,7 +33,7 @@ from physgen_ros.geometry.grid import GridPlacement
 from physgen_ros.geometry.link_sdf import LinkSDF, build_link_sdf
 from physgen_ros.geometry.transforms import se3_exp
 from physgen_ros.hand.model import HandModel
-from physgen_ros.sensor_file import HandSensors
+from physgen_ros.touch.sensor_file import HandSensors
 
 
 @dataclass(frozen=True)

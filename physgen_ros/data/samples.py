@@ -6,8 +6,8 @@ One sample is one camera view. Arrays (names are the storage keys):
   negative inside, [z, y, x]);
 - ``hand_sdf`` (R, R, R) float16 — posed hand SDF on the same grid (grasp samples only);
 - ``contact_points`` (K, 3) float32 — contacts in the camera frame [m] (grasp samples; the
-  touch tensor [C, D] is rebuilt from them with ``touch.touch_tensor`` and the placement, the
-  same function the live path uses);
+  touch tensor [C, D] is rebuilt from them with ``touch.contacts.touch_tensor`` and the
+  placement, the same function the live path uses);
 - ``cond_image`` (W, W, 3) uint8, ``cond_object_mask`` / ``cond_hand_mask`` (W, W) uint8 {0, 1}
   — the pose-consistent conditioning canvas (``conditioning.build_conditioning``); I_o is
   ``cond_image · cond_object_mask``;
@@ -42,8 +42,8 @@ from physgen_ros.geometry.placement import canonical_placement, sample_similarit
 from physgen_ros.geometry.posed_sdf import ObjectVolume, posed_mesh_sdf
 from physgen_ros.geometry.render import SceneItem, look_at, render
 from physgen_ros.hand.model import HandModel
-from physgen_ros.sensor_file import HandSensors
-from physgen_ros.touch import link_points_to_camera
+from physgen_ros.touch.contacts import link_points_to_camera
+from physgen_ros.touch.sensor_file import HandSensors
 
 
 @dataclass(frozen=True)

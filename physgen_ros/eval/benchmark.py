@@ -138,7 +138,7 @@ def bench_stage_a(checkpoint: str | None = None, repeats: int = 3) -> dict:
     from physgen_ros.models.precision import BF16_FLAGS, cpu_flags, precision_report
     from physgen_ros.models.vae import StructureVAE, vae_small
     from physgen_ros.pipeline import Reconstructor
-    from physgen_ros.sensor_file import load_sensor_file
+    from physgen_ros.touch.sensor_file import load_sensor_file
 
     hand = HandModel.from_description()
     sensors = load_sensor_file(hand.description.sensors_path())

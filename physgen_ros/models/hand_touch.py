@@ -2,7 +2,8 @@
 
 The hand latent x_{0,h} = E_φ(S_h) ``(N, C, R', R', R')`` (the frozen VAE encoder applied to the
 posed hand SDF) is fused with the touch tensor T = [C, D] ``(N, 2, R, R, R)``
-(``physgen_ros.touch.touch_tensor``) encoded by a small 3D CNN g_ψ down to the latent grid:
+(``physgen_ros.touch.contacts.touch_tensor``) encoded by a small 3D CNN g_ψ down to the latent
+grid:
 
     x̃_{0,h} = Conv_{1×1×1}([x_{0,h}, g_ψ(T)]),
 

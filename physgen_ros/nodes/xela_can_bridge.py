@@ -1,8 +1,8 @@
 """``xela_can_bridge``: XELA uSkin boards on a CAN bus → ``tactile`` (sensor_msgs/PointCloud2).
 
-A thin shell: frames come from :class:`physgen_ros.xela_bus.CanSource` (live bus with
-reconnect/backoff, or a log replay) and go into :class:`physgen_ros.xela.XelaDecoder`; this node
-only publishes, serves and reports.
+A thin shell: frames come from :class:`physgen_ros.touch.bus.CanSource` (live bus with
+reconnect/backoff, or a log replay) and go into :class:`physgen_ros.touch.xela.XelaDecoder`;
+this node only publishes, serves and reports.
 
 Interfaces (relative names, remappable):
 
@@ -38,10 +38,10 @@ from sensor_msgs.msg import PointCloud2
 from std_srvs.srv import Trigger
 
 from msg_adapters.tactile import readings_to_pointcloud2
-from physgen_ros import xela_bus
-from physgen_ros.sensor_file import load_sensor_file
-from physgen_ros.xela import REJECT_REASONS, ContactConfig, XelaDecoder, start_messages
-from physgen_ros.xela_bus import BusConfig, BusFactory, CanSource
+from physgen_ros.touch import bus as xela_bus
+from physgen_ros.touch.bus import BusConfig, BusFactory, CanSource
+from physgen_ros.touch.sensor_file import load_sensor_file
+from physgen_ros.touch.xela import REJECT_REASONS, ContactConfig, XelaDecoder, start_messages
 
 OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
 _STAMP_TOLERANCE_NS = 1_000_000_000

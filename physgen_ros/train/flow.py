@@ -85,7 +85,7 @@ from physgen_ros.physics import (
     ni_loss_per_sample,
     time_weighted_mean,
 )
-from physgen_ros.touch import touch_tensor
+from physgen_ros.touch.contacts import touch_tensor
 from physgen_ros.train.config import (
     DataConfig,
     OptimConfig,

@@ -9,7 +9,7 @@ import trimesh
 from physgen_ros.data.grasps import GraspConfig, synthesize_grasps
 from physgen_ros.data.shapes import make_object
 from physgen_ros.hand.model import HandModel
-from physgen_ros.sensor_file import load_sensor_file
+from physgen_ros.touch.sensor_file import load_sensor_file
 
 CFG = GraspConfig(candidates=12, steps=120, max_grasps=3)
 

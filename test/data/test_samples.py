@@ -16,7 +16,7 @@ from physgen_ros.data.storage import ShardedDataset
 from physgen_ros.geometry.grid import GridPlacement
 from physgen_ros.geometry.sdf import mesh_to_sdf
 from physgen_ros.hand.description import HandDescription
-from physgen_ros.sensor_file import load_sensor_file
+from physgen_ros.touch.sensor_file import load_sensor_file
 
 FAST = dict(
     sample=SampleConfig(volume_resolution=64, image_width=160, image_height=120),

@@ -15,8 +15,8 @@ from msg_adapters.tactile import (
     pointcloud2_to_readings,
     readings_to_pointcloud2,
 )
-from physgen_ros.sensor_file import load_sensor_file
-from physgen_ros.xela import TactileReadings
+from physgen_ros.touch.sensor_file import load_sensor_file
+from physgen_ros.touch.xela import TactileReadings
 
 STAMP_NS = 1_700_000_000_123_456_789
 

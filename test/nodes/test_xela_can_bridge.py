@@ -15,9 +15,9 @@ from std_srvs.srv import Trigger
 
 from msg_adapters.tactile import pointcloud2_to_readings
 from physgen_ros.nodes.xela_can_bridge import XelaCanBridge
-from physgen_ros.sensor_file import load_sensor_file
-from physgen_ros.xela import encode_taxel_frame, scan_frames
-from physgen_ros.xela_bus import wait_for
+from physgen_ros.touch.bus import wait_for
+from physgen_ros.touch.sensor_file import load_sensor_file
+from physgen_ros.touch.xela import encode_taxel_frame, scan_frames
 
 FIXTURE = Path(__file__).parent.parent / "fixtures" / "xela_sample.log"
 TIMEOUT = 10.0

@@ -9,21 +9,23 @@ import can
 import numpy as np
 import pytest
 
-from physgen_ros.sensor_file import load_sensor_file
-from physgen_ros.xela import (
-    SENSSTREAM,
+from physgen_ros.touch.sensor_file import load_sensor_file
+from physgen_ros.touch.xela import (
     ContactConfig,
     XelaDecoder,
     encode_taxel_frame,
-    read_sensstream_bag,
     replay_log,
     scan_frames,
     start_messages,
+)
+from physgen_ros.touch.xela_server import (
+    SENSSTREAM,
+    read_sensstream_bag,
     update_from_sensstream,
     xela_typestore,
 )
 
-FIXTURE = Path(__file__).parent / "fixtures" / "xela_sample.log"
+FIXTURE = Path(__file__).parent.parent / "fixtures" / "xela_sample.log"
 SAMPLE_SCANS, SAMPLE_PRESS_FROM, SAMPLE_BASELINE = 20, 15, 10
 PRESSED = (16 + 5, 16 + 6)  # rows of sensor 2, taxels 5 and 6 (sensor-file order)
 

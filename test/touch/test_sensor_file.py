@@ -9,13 +9,13 @@ import yaml
 
 from physgen_ros.geometry.urdf_mesh import load_urdf
 from physgen_ros.resources import icub_model_file, urdf_dir
-from physgen_ros.sensor_file import (
+from physgen_ros.touch.sensor_file import (
     DEFAULT_SENSOR_FILE,
     hand_sensors_from_dict,
     hand_sensors_to_dict,
     load_sensor_file,
 )
-from physgen_ros.sensor_layout import (
+from physgen_ros.touch.sensor_layout import (
     PadSpec,
     generate_hand_sensors,
     icub_mk3_left_pads,

@@ -25,8 +25,8 @@ Layout of the YAML (unknown keys are rejected at every level)::
           reply_base_id: 1808            # 0x710: taxel i answers on 0x710 + i ...
           # reply_ids: [...]             # ... or an explicit CAN id per taxel, in taxel order
 
-The generator lives in :mod:`physgen_ros.sensor_layout`; this module only loads, validates and
-writes.
+The generator lives in :mod:`physgen_ros.touch.sensor_layout`; this module only loads, validates
+and writes.
 """
 
 from __future__ import annotations

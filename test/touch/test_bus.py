@@ -5,13 +5,13 @@ from pathlib import Path
 import can
 import pytest
 
-from physgen_ros import xela_bus
-from physgen_ros.xela_bus import BusConfig, CanSource, wait_for
+from physgen_ros.touch import bus as xela_bus
+from physgen_ros.touch.bus import BusConfig, CanSource, wait_for
 
 # generous: wait_for returns as soon as the condition holds, and CI machines can be loaded
 TIMEOUT = 10.0
 
-FIXTURE = Path(__file__).parent / "fixtures" / "xela_sample.log"
+FIXTURE = Path(__file__).parent.parent / "fixtures" / "xela_sample.log"
 FAST = {"backoff_initial": 0.02, "backoff_max": 0.08, "recv_timeout": 0.01}
 
 

@@ -5,7 +5,7 @@ Dataset") thresholds taxel activations, projects the contact locations onto the 
 surface and maps them into the grid with the same hand pose used to voxelise the hand. Here:
 
 1. :func:`contact_points_link` — which taxels are in contact (from
-   :class:`physgen_ros.xela.TactileReadings`), as link-frame points on the fingertip surface.
+   :class:`physgen_ros.touch.xela.TactileReadings`), as link-frame points on the fingertip surface.
    Per-taxel contacts are taxel centres, which the sensor file already puts on the surface; a
    per-sensor load-weighted centroid lies under a curved pad and is projected back onto the
    surface along its normal (:func:`project_onto_surface`).
@@ -39,8 +39,8 @@ from scipy import ndimage
 
 from physgen_ros.geometry.grid import GridPlacement
 from physgen_ros.geometry.transforms import check_transform
-from physgen_ros.sensor_file import FingertipSensor, HandSensors
-from physgen_ros.xela import TactileReadings
+from physgen_ros.touch.sensor_file import FingertipSensor, HandSensors
+from physgen_ros.touch.xela import TactileReadings
 
 NO_CONTACT_DISTANCE = 2.0 * np.sqrt(3.0)
 # Up to this many distinct contact voxels, a separable brute-force minimum over contacts beats

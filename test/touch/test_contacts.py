@@ -6,8 +6,7 @@ import numpy as np
 import pytest
 
 from physgen_ros.geometry.grid import GridPlacement
-from physgen_ros.sensor_file import load_sensor_file
-from physgen_ros.touch import (
+from physgen_ros.touch.contacts import (
     NO_CONTACT_DISTANCE,
     contact_points_link,
     contact_voxels,
@@ -16,7 +15,8 @@ from physgen_ros.touch import (
     project_onto_surface,
     touch_tensor,
 )
-from physgen_ros.xela import TactileReadings
+from physgen_ros.touch.sensor_file import load_sensor_file
+from physgen_ros.touch.xela import TactileReadings
 
 
 @pytest.fixture(scope="module")
@@ -64,7 +64,7 @@ def test_many_contacts_take_the_nearest_and_both_paths_agree(grid, monkeypatch):
     centres = grid.index_to_normalized(vox.astype(float))
     d = np.linalg.norm(grid.normalized_points()[..., None, :] - centres, axis=-1).min(-1)
     np.testing.assert_allclose(t[1], d, atol=1e-5)
-    import physgen_ros.touch as touch
+    import physgen_ros.touch.contacts as touch
 
     monkeypatch.setattr(touch, "_BRUTE_FORCE_MAX", 0)  # force the distance-transform path
     np.testing.assert_allclose(touch_tensor(pts, grid), t, atol=1e-5)
@@ -150,7 +150,7 @@ def test_centroid_contact_lies_on_the_pad(hand):
 def test_projection_onto_the_link_mesh(hand):
     from physgen_ros.geometry.urdf_mesh import load_urdf
     from physgen_ros.resources import icub_model_file
-    from physgen_ros.sensor_layout import link_mesh
+    from physgen_ros.touch.sensor_layout import link_mesh
 
     sensor = hand.sensor(3)
     mesh = link_mesh(load_urdf(icub_model_file("left_hand_mk3")), sensor.link)
