@@ -34,7 +34,8 @@ from physgen_ros.bag_source import BagSource, recover
 from physgen_ros.cli import main
 from physgen_ros.data.bags import GROUND_TRUTH_FILE
 from physgen_ros.models.checkpoint import save_checkpoint
-from physgen_ros.models.flow import FlowTransformer, flow_tiny
+from physgen_ros.models.flow import FlowTransformer
+from physgen_ros.models.flow_config import flow_tiny
 from physgen_ros.models.vae import StructureVAE, vae_tiny
 from physgen_ros.pipeline import Reconstructor
 from physgen_ros.replay import replay_bag

@@ -13,7 +13,8 @@ import pytest
 from physgen_ros.data.samples import sample_observation
 from physgen_ros.geometry.camera import Intrinsics
 from physgen_ros.hand_refine import HandRefineConfig
-from physgen_ros.models.flow import FlowTransformer, flow_tiny
+from physgen_ros.models.flow import FlowTransformer
+from physgen_ros.models.flow_config import flow_tiny
 from physgen_ros.models.vae import StructureVAE, vae_tiny
 from physgen_ros.pipeline import Observation, Reconstructor, ReconstructorConfig
 from physgen_ros.sampler import SamplerConfig

@@ -26,7 +26,8 @@ from std_srvs.srv import Trigger
 
 from msg_adapters.factory import stamp_ns
 from physgen_ros.data.bags import BagConfig, sample_to_bag
-from physgen_ros.models.flow import FlowTransformer, flow_tiny
+from physgen_ros.models.flow import FlowTransformer
+from physgen_ros.models.flow_config import flow_tiny
 from physgen_ros.models.vae import StructureVAE, vae_tiny
 from physgen_ros.nodes.reconstruction_node import ReconstructionNode
 from physgen_ros.pipeline import Reconstructor, ReconstructorConfig

@@ -5,7 +5,8 @@ import pytest
 import torch
 
 from physgen_ros.geometry.grid import voxel_centers
-from physgen_ros.models.flow import FlowTransformer, flow_tiny
+from physgen_ros.models.flow import FlowTransformer
+from physgen_ros.models.flow_config import flow_tiny
 from physgen_ros.models.vae import StructureVAE, vae_tiny
 from physgen_ros.sampler import (
     GuidanceConfig,

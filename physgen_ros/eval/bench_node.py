@@ -48,7 +48,8 @@ REQUEST_GAP_S = 1.0
 def write_tiny_checkpoint(folder: str | Path, hand: str = "icub_left_hand_mk3") -> Path:
     """A Stage A checkpoint folder of tiny untrained models (``vae_tiny``, ``flow_tiny``)."""
     from physgen_ros.models.checkpoint import save_checkpoint
-    from physgen_ros.models.flow import FlowTransformer, flow_tiny
+    from physgen_ros.models.flow import FlowTransformer
+    from physgen_ros.models.flow_config import flow_tiny
     from physgen_ros.models.vae import StructureVAE, vae_tiny
 
     folder = Path(folder)

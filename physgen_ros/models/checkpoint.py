@@ -17,7 +17,7 @@ file from another (or an interrupted) save.
 
 Adding a model kind (e.g. the flow transformer) is one line in :data:`MODEL_KINDS`:
 ``"flow_transformer": (FlowConfig, FlowTransformer)``. The contract: the config class is a
-frozen dataclass whose fields :func:`physgen_ros.train.config.from_dict` understands (ints,
+frozen dataclass whose fields :func:`physgen_ros.models.config_io.from_dict` understands (ints,
 floats, bools, strings, tuples, ``X | None``, nested dataclasses); the model is built as
 ``ModelClass(cfg)`` and keeps it as ``model.cfg``; its state dict holds no tensors that share
 storage under two names (tie weights in ``__init__`` instead, or they are saved twice).
@@ -36,9 +36,10 @@ from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 from torch import nn
 
-from physgen_ros.models.flow import FlowConfig, FlowTransformer
+from physgen_ros.models.config_io import from_dict, to_dict
+from physgen_ros.models.flow import FlowTransformer
+from physgen_ros.models.flow_config import FlowConfig
 from physgen_ros.models.vae import StructureVAE, VAEConfig
-from physgen_ros.train.config import from_dict, to_dict
 
 FORMAT_VERSION = 1
 CONFIG_FILE = "config.json"

@@ -1,23 +1,17 @@
-"""Experiment configs: frozen dataclasses read from YAML/JSON, unknown keys rejected.
+"""Experiment configs: the shared sections, and reading a config file with dotted overrides.
 
 One experiment config (e.g. :class:`physgen_ros.train.vae.VAETrainConfig`) nests the
 sections below plus the model's own sections. A file gives any subset of the keys; the rest
 keep their defaults. Command-line overrides are dotted ``section.key=value`` strings whose
 values are parsed as YAML (``optim.lr=3e-4``, ``model.channels=[4,8,8]``, ``data.val=null``),
-applied to the file's mapping, then type-checked with everything else.
-
-Type rules (:func:`from_dict`): ints are not bools; a float field takes ints and numeric
-strings (PyYAML reads ``3e-4`` — no dot — as a string, a YAML 1.1 quirk); tuples come from
-lists; a ``tuple[str, ...]`` field also takes one string; ``X | None`` takes null; nested
-dataclasses take mappings.
+applied to the file's mapping, then type-checked with everything else by
+:func:`physgen_ros.models.config_io.from_dict` (its type rules: that module's docstring).
 """
 
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import json
-import types
 import typing
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -25,6 +19,8 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 import yaml
+
+from physgen_ros.models.config_io import from_dict, join_key, unknown_key_message
 
 T = TypeVar("T")
 
@@ -145,34 +141,6 @@ def _check(ok: bool, message: str) -> None:
 # ---------------------------------------------------------------------------- loading
 
 
-def from_dict(cls: type[T], data: Mapping[str, Any], where: str = "") -> T:
-    """Build dataclass ``cls`` from a mapping, rejecting unknown keys and wrong types.
-
-    Parameters
-    ----------
-    cls : dataclass type
-        The (frozen) config class; nested dataclass fields take nested mappings.
-    data : mapping
-        Keys are field names; missing keys keep their defaults.
-    where : str
-        Dotted prefix used in error messages.
-    """
-    if not isinstance(data, Mapping):
-        raise ValueError(f"{where or 'config'} must be a mapping, got {type(data).__name__}")
-    fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
-    unknown = [k for k in data if k not in fields]
-    if unknown:
-        raise ValueError(_unknown_message(where, unknown[0], fields))
-    hints = typing.get_type_hints(cls)
-    kwargs = {k: _convert(v, hints[k], _join(where, k)) for k, v in data.items()}
-    return cls(**kwargs)
-
-
-def to_dict(cfg: Any) -> dict:
-    """A JSON-ready dict of a config dataclass (tuples become lists)."""
-    return json.loads(json.dumps(dataclasses.asdict(cfg)))
-
-
 def parse_overrides(overrides: Sequence[str]) -> list[tuple[list[str], Any]]:
     """``["optim.lr=3e-4", ...]`` → ``[(["optim", "lr"], "3e-4"), ...]`` (values YAML-parsed)."""
     parsed = []
@@ -197,18 +165,18 @@ def apply_overrides(cls: type, data: Mapping[str, Any], overrides: Sequence[str]
             fields = {f.name: f for f in dataclasses.fields(node_cls) if f.init}
             where = ".".join(path[:depth])
             if name not in fields:
-                raise ValueError(_unknown_message(where, name, fields))
+                raise ValueError(unknown_key_message(where, name, fields))
             if depth == len(path) - 1:
                 node[name] = value
                 break
             hint = typing.get_type_hints(node_cls)[name]
             if not (isinstance(hint, type) and dataclasses.is_dataclass(hint)):
                 raise ValueError(
-                    f"{_join(where, name)} is not a section; cannot set {'.'.join(path)}"
+                    f"{join_key(where, name)} is not a section; cannot set {'.'.join(path)}"
                 )
             child = node.setdefault(name, {})
             if not isinstance(child, dict):
-                raise ValueError(f"{_join(where, name)} must be a mapping, got {child!r}")
+                raise ValueError(f"{join_key(where, name)} must be a mapping, got {child!r}")
             node_cls, node = hint, child
     return out
 
@@ -238,71 +206,3 @@ def load_config(cls: type[T], path: str | Path | None = None, overrides: Sequenc
         return from_dict(cls, apply_overrides(cls, data, overrides))
     except (TypeError, ValueError) as exc:
         raise ValueError(f"{where}: {exc}") from exc
-
-
-# ---------------------------------------------------------------------------- type checks
-
-
-def _join(where: str, key: str) -> str:
-    return f"{where}.{key}" if where else key
-
-
-def _unknown_message(where: str, key: str, fields: Mapping[str, Any]) -> str:
-    close = difflib.get_close_matches(key, list(fields), n=1)
-    hint = f"; did you mean {close[0]!r}?" if close else ""
-    return f"unknown key {_join(where, key)!r} (known: {', '.join(fields)}){hint}"
-
-
-def _convert(value: Any, hint: Any, where: str) -> Any:
-    """Check ``value`` against type ``hint`` and convert lists/mappings; raise ``ValueError``."""
-    origin, args = typing.get_origin(hint), typing.get_args(hint)
-    if origin in (typing.Union, types.UnionType):
-        if value is None and type(None) in args:
-            return None
-        options = [a for a in args if a is not type(None)]
-        errors = []
-        for option in options:
-            try:
-                return _convert(value, option, where)
-            except ValueError as exc:
-                errors.append(str(exc))
-        raise ValueError(
-            errors[0] if len(errors) == 1 else f"{where}: {value!r} matches none of {hint}"
-        )
-    if isinstance(hint, type) and dataclasses.is_dataclass(hint):
-        return from_dict(hint, value, where)
-    if origin is tuple:
-        if isinstance(value, str) and len(args) == 2 and args[1] is Ellipsis:
-            value = [value]  # one folder where a list of folders is expected
-        if not isinstance(value, list | tuple):
-            raise ValueError(f"{where} must be a list, got {value!r}")
-        if len(args) == 2 and args[1] is Ellipsis:
-            return tuple(_convert(v, args[0], f"{where}[{i}]") for i, v in enumerate(value))
-        if len(value) != len(args):
-            raise ValueError(f"{where} must have {len(args)} entries, got {len(value)}: {value!r}")
-        return tuple(
-            _convert(v, a, f"{where}[{i}]")
-            for i, (v, a) in enumerate(zip(value, args, strict=True))
-        )
-    if hint is bool:
-        if not isinstance(value, bool):
-            raise ValueError(f"{where} must be true or false, got {value!r}")
-        return value
-    if hint is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ValueError(f"{where} must be an integer, got {value!r}")
-        return value
-    if hint is float:
-        if isinstance(value, str):
-            try:
-                return float(value)
-            except ValueError:
-                raise ValueError(f"{where} must be a number, got {value!r}") from None
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise ValueError(f"{where} must be a number, got {value!r}")
-        return float(value)
-    if hint is str:
-        if not isinstance(value, str):
-            raise ValueError(f"{where} must be a string, got {value!r}")
-        return value
-    raise TypeError(f"{where}: unsupported config field type {hint!r}")

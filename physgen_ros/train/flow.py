@@ -61,14 +61,12 @@ from physgen_ros.geometry.grid import GridPlacement
 from physgen_ros.geometry.lifted import lifted_evidence
 from physgen_ros.models.checkpoint import load_checkpoint
 from physgen_ros.models.flow import (
-    FLOW_PRESETS,
     P_UNCOND,
-    FlowConfig,
     FlowTransformer,
     drop_condition,
     load_image_stream_state,
-    with_ablation,
 )
+from physgen_ros.models.flow_config import FLOW_PRESETS, FlowConfig, with_ablation
 from physgen_ros.models.flow_matching import (
     SIGMA_MIN,
     TIME_MEAN,

@@ -36,7 +36,8 @@ from torch.utils.data import DataLoader, Dataset, Subset
 from tqdm import tqdm
 
 from physgen_ros.models.checkpoint import save_checkpoint
-from physgen_ros.train.config import DataConfig, OptimConfig, ScheduleConfig, to_dict
+from physgen_ros.models.config_io import to_dict
+from physgen_ros.train.config import DataConfig, OptimConfig, ScheduleConfig
 from physgen_ros.train.distributed import (
     DistInfo,
     all_gather_objects,

@@ -7,19 +7,16 @@ import pytest
 import torch
 
 from physgen_ros.models.flow import (
-    FLOW_PRESETS,
     FlowCondition,
-    FlowConfig,
     FlowTransformer,
     TimestepEmbedder,
     cat_conditions,
     drop_condition,
-    flow_tiny,
     guided_velocity,
     load_image_stream_state,
     null_condition,
-    with_ablation,
 )
+from physgen_ros.models.flow_config import FLOW_PRESETS, FlowConfig, flow_tiny, with_ablation
 from physgen_ros.models.flow_matching import estimate_x0, flow_loss, training_pair
 
 N = 2

@@ -28,7 +28,8 @@ from visualization_msgs.msg import Marker
 
 from msg_adapters.factory import RclpyFactory, header
 from physgen_ros.data.bags import sample_messages
-from physgen_ros.models.flow import FlowTransformer, flow_tiny
+from physgen_ros.models.flow import FlowTransformer
+from physgen_ros.models.flow_config import flow_tiny
 from physgen_ros.models.vae import StructureVAE, vae_tiny
 from physgen_ros.nodes.reconstruction_node import ReconstructionNode
 from physgen_ros.pipeline import Reconstructor

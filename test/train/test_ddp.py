@@ -10,8 +10,8 @@ from pathlib import Path
 import torch
 from safetensors.torch import load_file
 
+from physgen_ros.models.config_io import to_dict
 from physgen_ros.models.vae import StructureVAE
-from physgen_ros.train.config import to_dict
 from physgen_ros.train.state import load_train_state, seed_everything
 
 WORKER = Path(__file__).with_name("ddp_worker.py")
