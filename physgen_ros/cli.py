@@ -118,7 +118,7 @@ def _cmd_reconstruct(args: argparse.Namespace) -> int:
     from physgen_ros.data.catalog import rebuild_object
     from physgen_ros.data.samples import sample_observation
     from physgen_ros.data.storage import ShardedDataset
-    from physgen_ros.pipeline import Reconstructor
+    from physgen_ros.inference.pipeline import Reconstructor
     from physgen_ros.preview import write_outputs
     from physgen_ros.resources import default_checkpoint
 
@@ -166,7 +166,7 @@ def _cmd_replay(args: argparse.Namespace) -> int:
         return 0
     if not args.out:
         raise ValueError("physgen replay needs --out (or --live to republish over DDS)")
-    from physgen_ros.pipeline import Reconstructor
+    from physgen_ros.inference.pipeline import Reconstructor
     from physgen_ros.replay import replay_bag
     from physgen_ros.resources import default_checkpoint
 
@@ -201,7 +201,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         cfg = replace(cfg, noise=())
     reconstructor = None
     if any(m.startswith("ours") for m in cfg.methods):
-        from physgen_ros.pipeline import Reconstructor
+        from physgen_ros.inference.pipeline import Reconstructor
 
         try:
             reconstructor = Reconstructor.from_checkpoint(cfg.checkpoint or default_checkpoint())

@@ -16,7 +16,7 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-from physgen_ros.pipeline import Reconstructor
+from physgen_ros.inference.pipeline import Reconstructor
 from physgen_ros.replay import replay_bag
 from physgen_ros.resources import default_checkpoint
 

@@ -14,7 +14,7 @@ import numpy as np
 import trimesh
 
 from physgen_ros.geometry.render import SceneItem, render
-from physgen_ros.pipeline import Observation, Reconstruction
+from physgen_ros.inference.pipeline import Observation, Reconstruction
 
 
 def _overlay(obs: Observation, rec: Reconstruction) -> np.ndarray:

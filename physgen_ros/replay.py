@@ -1,8 +1,8 @@
 """``physgen replay BAG --out DIR``: a recorded rosbag2 through the node's own path.
 
 Messages are read with rosbags (MCAP or sqlite3) in time order and fed to the same
-:class:`~physgen_ros.observation_builder.ObservationBuilder` and
-:class:`~physgen_ros.pipeline.Reconstructor` the live node uses; every newly synchronised
+:class:`~physgen_ros.inference.observation_builder.ObservationBuilder` and
+:class:`~physgen_ros.inference.pipeline.Reconstructor` the live node uses; every newly synchronised
 image frame is reconstructed once and written with ``preview.write_outputs`` into
 ``DIR/frame_NNNN/``, plus ``DIR/summary.json``.
 
@@ -36,8 +36,8 @@ from msg_adapters.factory import rclpy_class
 from physgen_ros.bag_source import BagSource
 from physgen_ros.data.bags import GROUND_TRUTH_FILE, OBJECT_MESH_FILE, TOPICS
 from physgen_ros.geometry.transforms import pose_matrix
-from physgen_ros.observation_builder import BuilderConfig, ObservationBuilder
-from physgen_ros.pipeline import Reconstructor
+from physgen_ros.inference.observation_builder import BuilderConfig, ObservationBuilder
+from physgen_ros.inference.pipeline import Reconstructor
 from physgen_ros.preview import write_outputs
 
 DEFAULT_TOPICS = {key: topic for key, (topic, _) in TOPICS.items()}  # same names as the node

@@ -33,11 +33,11 @@ from physgen_ros.bag_recovery import BagDamagedError
 from physgen_ros.bag_source import BagSource, recover
 from physgen_ros.cli import main
 from physgen_ros.data.bags import GROUND_TRUTH_FILE
+from physgen_ros.inference.pipeline import Reconstructor
 from physgen_ros.models.checkpoint import save_checkpoint
 from physgen_ros.models.flow import FlowTransformer
 from physgen_ros.models.flow_config import flow_tiny
 from physgen_ros.models.vae import StructureVAE, vae_tiny
-from physgen_ros.pipeline import Reconstructor
 from physgen_ros.replay import replay_bag
 
 SAMPLE = Path(physgen_ros.__file__).parent / "sample_bags" / "heldout_mug_97"

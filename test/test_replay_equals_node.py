@@ -26,14 +26,14 @@ from std_srvs.srv import Trigger
 
 from msg_adapters.factory import stamp_ns
 from physgen_ros.data.bags import BagConfig, sample_to_bag
+from physgen_ros.inference.pipeline import Reconstructor, ReconstructorConfig
+from physgen_ros.inference.sampler import SamplerConfig
 from physgen_ros.models.flow import FlowTransformer
 from physgen_ros.models.flow_config import flow_tiny
 from physgen_ros.models.vae import StructureVAE, vae_tiny
 from physgen_ros.nodes.reconstruction_node import ReconstructionNode
-from physgen_ros.pipeline import Reconstructor, ReconstructorConfig
 from physgen_ros.replay import replay_bag
 from physgen_ros.replay_live import replay_live
-from physgen_ros.sampler import SamplerConfig
 
 TIMEOUT = 60.0
 CFG = BagConfig(frames=2)  # the node reconstructs the newest frame, replay every frame

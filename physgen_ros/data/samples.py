@@ -32,7 +32,6 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import torch
 
-from physgen_ros.conditioning import build_conditioning, footprint_box_px
 from physgen_ros.data.catalog import mesh_object_meta
 from physgen_ros.data.grasps import Grasp
 from physgen_ros.data.shapes import ObjectInstance
@@ -42,6 +41,7 @@ from physgen_ros.geometry.placement import canonical_placement, sample_similarit
 from physgen_ros.geometry.posed_sdf import ObjectVolume, posed_mesh_sdf
 from physgen_ros.geometry.render import SceneItem, look_at, render
 from physgen_ros.hand.model import HandModel
+from physgen_ros.inference.conditioning import build_conditioning, footprint_box_px
 from physgen_ros.touch.contacts import link_points_to_camera
 from physgen_ros.touch.sensor_file import HandSensors
 
@@ -277,9 +277,9 @@ def pretrain_samples(
 
 
 def sample_observation(arrays: dict, meta: dict):
-    """A grasp sample as the live path's :class:`~physgen_ros.pipeline.Observation` (raw render,
-    both masks, joints, ``camera_T_root``, the contacts) — what the robot would deliver."""
-    from physgen_ros.pipeline import Observation
+    """A grasp sample as the live path's :class:`~physgen_ros.inference.pipeline.Observation` (raw
+    render, both masks, joints, ``camera_T_root``, the contacts) — what the robot would deliver."""
+    from physgen_ros.inference.pipeline import Observation
 
     if meta.get("kind") != "grasp":
         raise ValueError(

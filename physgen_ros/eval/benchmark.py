@@ -134,11 +134,11 @@ def bench_stage_a(checkpoint: str | None = None, repeats: int = 3) -> dict:
     from physgen_ros.data.shapes import make_object
     from physgen_ros.geometry.posed_sdf import build_object_volume
     from physgen_ros.hand.model import HandModel
+    from physgen_ros.inference.pipeline import Reconstructor
     from physgen_ros.models.flow import FlowTransformer
     from physgen_ros.models.flow_config import flow_small
     from physgen_ros.models.precision import BF16_FLAGS, cpu_flags, precision_report
     from physgen_ros.models.vae import StructureVAE, vae_small
-    from physgen_ros.pipeline import Reconstructor
     from physgen_ros.touch.sensor_file import load_sensor_file
 
     hand = HandModel.from_description()

@@ -1,9 +1,9 @@
 """Input noise for the robustness runs of issue 8: what a real robot gets wrong.
 
-Each :class:`NoiseSpec` perturbs the :class:`~physgen_ros.pipeline.Observation` a method is
-given; the ground truth (mesh, pose, hand, contacts) stays clean. The noise of one sample and
-seed comes from :func:`noise_rng` (seeded by the seed, the sample index and the setting's
-name), so every method sees the *same* noisy observation and a rerun sees it again.
+Each :class:`NoiseSpec` perturbs the :class:`~physgen_ros.inference.pipeline.Observation` a method
+is given; the ground truth (mesh, pose, hand, contacts) stays clean. The noise of one sample and
+seed comes from :func:`noise_rng` (seeded by the seed, the sample index and the setting's name), so
+every method sees the *same* noisy observation and a rerun sees it again.
 
 Kinds (``magnitude`` in brackets):
 

@@ -31,25 +31,13 @@ from scipy.spatial import ConvexHull, QhullError, cKDTree
 from scipy.spatial.distance import pdist
 
 from physgen_ros.geometry.grid import check_rotation
-from physgen_ros.geometry.sdf import check_mesh
+from physgen_ros.geometry.sdf import check_mesh, check_points
 
 ADDS_THRESHOLD = 0.1
 ICP_MAX_ITERATIONS = 100
 # ICP stops once an update rotates by less than this [rad] and moves by less than this
 # fraction of the source's extent: well below any angle a table reports (0.01°).
 ICP_STEP_TOLERANCE = 1e-7
-
-
-def check_points(points: Any, name: str, min_count: int = 1) -> np.ndarray:
-    """Validate a finite ``(N, 3)`` point array with ``N ≥ min_count``; return it as float64."""
-    p = np.asarray(points, dtype=np.float64)
-    if p.ndim != 2 or p.shape[1] != 3:
-        raise ValueError(f"{name} must have shape (N, 3), got {p.shape}")
-    if len(p) < min_count:
-        raise ValueError(f"{name} needs at least {min_count} points, got {len(p)}")
-    if not np.isfinite(p).all():
-        raise ValueError(f"{name} contains NaN or infinite values")
-    return p
 
 
 def rotation_angle_deg(rotation: Any) -> float:

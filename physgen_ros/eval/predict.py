@@ -18,9 +18,9 @@ from typing import Any
 import numpy as np
 
 from physgen_ros.eval.baseline import geometric_baseline
-from physgen_ros.eval.metrics import interpenetration_volume_cm3, mean_contact_residual_mm
 from physgen_ros.geometry.grid import GridPlacement
 from physgen_ros.geometry.sdf import sdf_to_mesh
+from physgen_ros.inference.diagnostics import interpenetration_volume_cm3, mean_contact_residual_mm
 
 
 @dataclass(frozen=True, eq=False)
@@ -139,7 +139,7 @@ def load_variants(
         if not Path(folder).is_dir():
             skipped[name] = f"variant folder {folder} does not exist"
         else:
-            from physgen_ros.pipeline import Reconstructor
+            from physgen_ros.inference.pipeline import Reconstructor
 
             try:
                 loaded[name] = Reconstructor.from_checkpoint(folder)

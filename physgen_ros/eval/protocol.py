@@ -433,12 +433,12 @@ def run_eval(
     """Evaluate ``cfg.methods`` and ``cfg.variants`` on ``cfg.test``, clean and under each
     ``cfg.noise`` setting, and write the outputs into ``out_dir``.
 
-    ``reconstructor``: a :class:`~physgen_ros.pipeline.Reconstructor` for the model methods;
-    when None and ``cfg.checkpoint`` is set it is loaded from there; otherwise those methods
-    are skipped (listed in ``skipped`` and in ``tables.md``), not failed. ``variants``:
-    reconstructors for some of ``cfg.variants`` (tests), the others are loaded from their
-    folders or skipped. ``mesh_folder``: where a mesh-folder test set's meshes are now, if
-    they moved (their files and sha256 are checked before anything runs).
+    ``reconstructor``: a :class:`~physgen_ros.inference.pipeline.Reconstructor` for the model
+    methods; when None and ``cfg.checkpoint`` is set it is loaded from there; otherwise those
+    methods are skipped (listed in ``skipped`` and in ``tables.md``), not failed. ``variants``:
+    reconstructors for some of ``cfg.variants`` (tests), the others are loaded from their folders or
+    skipped. ``mesh_folder``: where a mesh-folder test set's meshes are now, if they moved (their
+    files and sha256 are checked before anything runs).
 
     Returns ``{"results": method → bin → metric, "robustness": noise → method → bin → metric,
     "skipped": method → reason, "records": [...], "config": ..., "files": [...]}``.
@@ -452,7 +452,7 @@ def run_eval(
     out.mkdir(parents=True, exist_ok=True)
     skipped: dict[str, str] = {}
     if reconstructor is None and cfg.checkpoint is not None and MODEL_METHODS & set(cfg.methods):
-        from physgen_ros.pipeline import Reconstructor
+        from physgen_ros.inference.pipeline import Reconstructor
 
         reconstructor = Reconstructor.from_checkpoint(cfg.checkpoint)
     variant_models, skipped_variants = load_variants(cfg, variants, progress)

@@ -48,6 +48,18 @@ def check_mesh(vertices: Any, faces: Any) -> tuple[np.ndarray, np.ndarray]:
     return v, f.astype(np.int64)
 
 
+def check_points(points: Any, name: str, min_count: int = 1) -> np.ndarray:
+    """Validate a finite ``(N, 3)`` point array with ``N ≥ min_count``; return it as float64."""
+    p = np.asarray(points, dtype=np.float64)
+    if p.ndim != 2 or p.shape[1] != 3:
+        raise ValueError(f"{name} must have shape (N, 3), got {p.shape}")
+    if len(p) < min_count:
+        raise ValueError(f"{name} needs at least {min_count} points, got {len(p)}")
+    if not np.isfinite(p).all():
+        raise ValueError(f"{name} contains NaN or infinite values")
+    return p
+
+
 def check_sdf_grid(sdf: Any, name: str = "sdf") -> np.ndarray:
     """Validate a cubic ``(R, R, R)`` SDF grid; return it as a float32 array."""
     s = np.asarray(sdf, dtype=np.float32)

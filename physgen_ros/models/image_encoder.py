@@ -1,7 +1,7 @@
 """Image stream of the flow transformer: canvas → image tokens, mask tokens, mask-weight bias.
 
-The conditioning canvas (``physgen_ros.conditioning``: I for clean renders, I_o = I ⊙ M_o for
-grasp scenes) is encoded by a backbone into one or more global tokens plus a grid of patch
+The conditioning canvas (``physgen_ros.inference.conditioning``: I for clean renders, I_o = I ⊙ M_o
+for grasp scenes) is encoded by a backbone into one or more global tokens plus a grid of patch
 tokens. By default the backbone is a small conv-stem ViT trained with the flow model (nothing
 downloaded); optionally a frozen DINOv2 read from a local weights file
 (:mod:`physgen_ros.models.dinov2`).

@@ -1,6 +1,6 @@
 """``reconstruction_node``: the held object's mesh and pose for the robot stack (lifecycle node).
 
-A thin shell over :class:`physgen_ros.pipeline.Reconstructor`:
+A thin shell over :class:`physgen_ros.inference.pipeline.Reconstructor`:
 
 - configure: read the parameters, load the Stage A checkpoint and the hand; activate: create
   the subscriptions, the service and the timers; deactivate/cleanup undo them. Started from
@@ -73,12 +73,12 @@ from visualization_msgs.msg import Marker
 from msg_adapters.deferred import Deferred
 from msg_adapters.reconstruction import mesh_to_marker_cdr, mesh_to_shape_msg_cdr, pose_to_msg
 from physgen_ros.geometry.transforms import pose_matrix
+from physgen_ros.inference.observation_builder import IMAGE_KEYS, BuilderConfig, ObservationBuilder
+from physgen_ros.inference.pipeline import Reconstruction, Reconstructor
+from physgen_ros.inference.sync import StaleInput
 from physgen_ros.models.precision import precision_report
 from physgen_ros.nodes.main_thread_jobs import MainThreadJobs
 from physgen_ros.nodes.unheard import unheard_publishers
-from physgen_ros.observation_builder import IMAGE_KEYS, BuilderConfig, ObservationBuilder
-from physgen_ros.pipeline import Reconstruction, Reconstructor
-from physgen_ros.sync import StaleInput
 
 # Every parameter, declared in one place: name → default (see config/reconstruction_node.yaml).
 PARAMETERS: dict[str, Any] = {

@@ -59,6 +59,12 @@ from physgen_ros.data.storage import ShardedDataset
 from physgen_ros.geometry.camera import Intrinsics
 from physgen_ros.geometry.grid import GridPlacement
 from physgen_ros.geometry.lifted import lifted_evidence
+from physgen_ros.inference.physics import (
+    DEFAULT_TAU,
+    contact_loss_per_sample,
+    ni_loss_per_sample,
+    time_weighted_mean,
+)
 from physgen_ros.models.checkpoint import load_checkpoint
 from physgen_ros.models.flow import (
     P_UNCOND,
@@ -77,12 +83,6 @@ from physgen_ros.models.flow_matching import (
 )
 from physgen_ros.models.precision import autocast, check_precision
 from physgen_ros.models.vae import StructureVAE
-from physgen_ros.physics import (
-    DEFAULT_TAU,
-    contact_loss_per_sample,
-    ni_loss_per_sample,
-    time_weighted_mean,
-)
 from physgen_ros.touch.contacts import touch_tensor
 from physgen_ros.train.config import (
     DataConfig,

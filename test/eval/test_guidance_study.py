@@ -5,11 +5,11 @@ from dataclasses import replace
 import pytest
 
 from physgen_ros.eval.guidance_study import parse_setting, run_study
+from physgen_ros.inference.pipeline import Reconstructor, ReconstructorConfig
+from physgen_ros.inference.sampler import SamplerConfig
 from physgen_ros.models.flow import FlowTransformer
 from physgen_ros.models.flow_config import flow_tiny
 from physgen_ros.models.vae import StructureVAE, vae_tiny
-from physgen_ros.pipeline import Reconstructor, ReconstructorConfig
-from physgen_ros.sampler import SamplerConfig
 
 
 def test_parse_setting_replaces_guidance_fields():

@@ -26,13 +26,13 @@ from physgen_ros.eval.protocol import (
 )
 from physgen_ros.eval.qualitative import CELL_PX, pick_spread
 from physgen_ros.hand.model import HandModel
+from physgen_ros.inference.pipeline import Reconstructor, ReconstructorConfig
+from physgen_ros.inference.sampler import GuidanceConfig, SamplerConfig
 from physgen_ros.models.checkpoint import save_checkpoint
 from physgen_ros.models.flow import FlowTransformer
 from physgen_ros.models.flow_config import flow_tiny
 from physgen_ros.models.vae import StructureVAE, vae_tiny
-from physgen_ros.pipeline import Reconstructor, ReconstructorConfig
 from physgen_ros.resources import config_path
-from physgen_ros.sampler import GuidanceConfig, SamplerConfig
 
 GRASP = GenerateConfig(
     kind="grasp",

@@ -28,11 +28,11 @@ from visualization_msgs.msg import Marker
 
 from msg_adapters.factory import RclpyFactory, header
 from physgen_ros.data.bags import sample_messages
+from physgen_ros.inference.pipeline import Reconstructor
 from physgen_ros.models.flow import FlowTransformer
 from physgen_ros.models.flow_config import flow_tiny
 from physgen_ros.models.vae import StructureVAE, vae_tiny
 from physgen_ros.nodes.reconstruction_node import ReconstructionNode
-from physgen_ros.pipeline import Reconstructor
 
 TIMEOUT = 60.0
 FRAME = "camera_color_optical_frame"

@@ -6,11 +6,11 @@ import pytest
 import torch
 
 from physgen_ros.cli import main
+from physgen_ros.inference.pipeline import Reconstructor
 from physgen_ros.models.checkpoint import save_checkpoint
 from physgen_ros.models.flow import FlowTransformer
 from physgen_ros.models.flow_config import flow_tiny
 from physgen_ros.models.vae import StructureVAE, vae_tiny
-from physgen_ros.pipeline import Reconstructor
 from physgen_ros.resources import config_path
 
 

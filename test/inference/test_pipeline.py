@@ -12,12 +12,12 @@ import pytest
 
 from physgen_ros.data.samples import sample_observation
 from physgen_ros.geometry.camera import Intrinsics
-from physgen_ros.hand_refine import HandRefineConfig
+from physgen_ros.inference.hand_refine import HandRefineConfig
+from physgen_ros.inference.pipeline import Observation, Reconstructor, ReconstructorConfig
+from physgen_ros.inference.sampler import SamplerConfig
 from physgen_ros.models.flow import FlowTransformer
 from physgen_ros.models.flow_config import flow_tiny
 from physgen_ros.models.vae import StructureVAE, vae_tiny
-from physgen_ros.pipeline import Observation, Reconstructor, ReconstructorConfig
-from physgen_ros.sampler import SamplerConfig
 
 FAST = SamplerConfig(steps=3)
 
@@ -208,7 +208,7 @@ def test_replay_of_a_sample_bag_matches_the_direct_reconstruction(setup, tmp_pat
 def test_principal_pose_of_a_rotated_box_is_its_axes():
     import trimesh
 
-    from physgen_ros.pipeline import principal_pose
+    from physgen_ros.inference.pipeline import principal_pose
 
     rot = trimesh.transformations.rotation_matrix(0.4, [0.3, -0.5, 0.8])
     box = trimesh.creation.box(extents=(0.12, 0.05, 0.02), transform=rot)

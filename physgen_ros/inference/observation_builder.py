@@ -1,5 +1,5 @@
-"""Messages → :class:`~physgen_ros.pipeline.Observation`: the buffering shared by the live node
-and bag replay (ROS-free: it takes rclpy or rosbags messages through ``msg_adapters``).
+"""Messages → :class:`~physgen_ros.inference.pipeline.Observation`: the buffering shared by the live
+node and bag replay (ROS-free: it takes rclpy or rosbags messages through ``msg_adapters``).
 
 Image, masks and camera_info are grouped by approximate time; joint_states and tactile are the
 latest at or before the image stamp within their max age (``sync``). ``observation()`` builds
@@ -22,8 +22,8 @@ from msg_adapters.image import image_to_mask, image_to_rgb
 from msg_adapters.joint_state import joint_state_to_positions
 from msg_adapters.tactile import pointcloud2_to_readings
 from physgen_ros.hand.model import HandModel
-from physgen_ros.pipeline import Observation
-from physgen_ros.sync import ApproximateTimeSync, LatestBefore, StaleInput
+from physgen_ros.inference.pipeline import Observation
+from physgen_ros.inference.sync import ApproximateTimeSync, LatestBefore, StaleInput
 
 IMAGE_KEYS = ("image", "camera_info", "object_mask", "hand_mask")
 

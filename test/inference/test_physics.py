@@ -5,7 +5,7 @@ import pytest
 import torch
 
 from physgen_ros.geometry.grid import voxel_centers
-from physgen_ros.physics import (
+from physgen_ros.inference.physics import (
     contact_loss_per_sample,
     ni_loss_per_sample,
     saturate,

@@ -29,8 +29,8 @@ x̂0 = (1 − σ_min) x_k − s(t_k) v. Choices where the paper is vague (stated
   bfloat16 autocast only where this machine does bf16 faster (``models/precision.py``: ~3×
   on AMX CPUs, 3–50× slower where it is emulated); ``"bf16"`` / ``"fp32"`` force it.
   Energies, θ and the Euler update stay float32.
-- Hand-pose refinement (beyond the paper, ``physgen_ros.hand_refine``): a bounded rigid offset
-  of the hand optimised on the same decoded estimates; the targets follow it.
+- Hand-pose refinement (beyond the paper, ``physgen_ros.inference.hand_refine``): a bounded rigid
+  offset of the hand optimised on the same decoded estimates; the targets follow it.
 """
 
 from __future__ import annotations
@@ -40,7 +40,8 @@ from dataclasses import asdict, dataclass, field, replace
 
 import torch
 
-from physgen_ros.hand_refine import HandPoseRefiner, HandRefineConfig
+from physgen_ros.inference.hand_refine import HandPoseRefiner, HandRefineConfig
+from physgen_ros.inference.physics import DEFAULT_TAU, contact_loss_per_sample, ni_loss_per_sample
 from physgen_ros.models.flow import (
     FlowCondition,
     FlowTransformer,
@@ -50,7 +51,6 @@ from physgen_ros.models.flow import (
 from physgen_ros.models.flow_matching import SIGMA_MIN, estimate_x0
 from physgen_ros.models.precision import autocast, check_precision, resolve_precision
 from physgen_ros.models.vae import StructureVAE
-from physgen_ros.physics import DEFAULT_TAU, contact_loss_per_sample, ni_loss_per_sample
 
 
 @dataclass(frozen=True)

@@ -4,7 +4,7 @@ import threading
 
 import pytest
 
-from physgen_ros.sync import ApproximateTimeSync, LatestBefore, StaleInput
+from physgen_ros.inference.sync import ApproximateTimeSync, LatestBefore, StaleInput
 
 MS = 1_000_000
 

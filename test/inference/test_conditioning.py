@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from physgen_ros.conditioning import (
+from physgen_ros.inference.conditioning import (
     build_conditioning,
     fit_sprite,
     footprint_box_px,

@@ -5,10 +5,7 @@ import pytest
 import torch
 
 from physgen_ros.geometry.grid import voxel_centers
-from physgen_ros.models.flow import FlowTransformer
-from physgen_ros.models.flow_config import flow_tiny
-from physgen_ros.models.vae import StructureVAE, vae_tiny
-from physgen_ros.sampler import (
+from physgen_ros.inference.sampler import (
     GuidanceConfig,
     PhysicsTargets,
     SamplerConfig,
@@ -16,6 +13,9 @@ from physgen_ros.sampler import (
     sample,
     time_grid,
 )
+from physgen_ros.models.flow import FlowTransformer
+from physgen_ros.models.flow_config import flow_tiny
+from physgen_ros.models.vae import StructureVAE, vae_tiny
 
 
 @pytest.fixture(scope="module")

@@ -32,8 +32,6 @@ import numpy as np
 import torch
 import trimesh
 
-from physgen_ros.conditioning import build_conditioning
-from physgen_ros.eval.metrics import interpenetration_volume_cm3, mean_contact_residual_mm
 from physgen_ros.geometry.camera import Intrinsics
 from physgen_ros.geometry.grid import DEFAULT_PADDING_VOXELS, GridPlacement
 from physgen_ros.geometry.lifted import lifted_evidence
@@ -42,11 +40,13 @@ from physgen_ros.geometry.render import SceneItem, render
 from physgen_ros.geometry.sdf import sdf_to_mesh
 from physgen_ros.geometry.transforms import check_transform
 from physgen_ros.hand.model import HandModel
-from physgen_ros.hand_refine import HandPoseRefiner
+from physgen_ros.inference.conditioning import build_conditioning
+from physgen_ros.inference.diagnostics import interpenetration_volume_cm3, mean_contact_residual_mm
+from physgen_ros.inference.hand_refine import HandPoseRefiner
+from physgen_ros.inference.sampler import PhysicsTargets, SamplerConfig, sample
 from physgen_ros.models.flow import FlowTransformer
 from physgen_ros.models.precision import autocast, precision_report
 from physgen_ros.models.vae import StructureVAE
-from physgen_ros.sampler import PhysicsTargets, SamplerConfig, sample
 from physgen_ros.touch.contacts import contacts_in_camera, touch_tensor
 from physgen_ros.touch.sensor_file import HandSensors
 from physgen_ros.touch.xela import TactileReadings

@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from physgen_ros.geometry.grid import GridPlacement, voxel_centers
-from physgen_ros.hand_refine import HandPoseRefiner, HandRefineConfig, sample_grid
+from physgen_ros.inference.hand_refine import HandPoseRefiner, HandRefineConfig, sample_grid
 
 R = 32
 PLACE = GridPlacement(center=np.array([0.02, -0.01, 0.4]), half_extent=0.1, resolution=R)

@@ -36,7 +36,7 @@ import torch.nn.functional as F
 
 from physgen_ros.geometry.grid import GridPlacement
 from physgen_ros.geometry.transforms import se3_exp
-from physgen_ros.physics import DEFAULT_TAU, saturate
+from physgen_ros.inference.physics import DEFAULT_TAU, saturate
 
 
 @dataclass(frozen=True)
@@ -81,7 +81,7 @@ def _rotation(w: torch.Tensor) -> torch.Tensor:
 
 
 class HandPoseRefiner:
-    """State of one observation's hand offset during :func:`physgen_ros.sampler.sample`.
+    """State of one observation's hand offset during :func:`physgen_ros.inference.sampler.sample`.
 
     Parameters
     ----------
