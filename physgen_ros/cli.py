@@ -20,7 +20,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
         summary = run_engine_demo(args.out)
     else:
-        from physgen_ros.demo import run_demo
+        from physgen_ros.replay.demo import run_demo
 
         summary = run_demo(args.out, args.checkpoint, steps=args.steps)
     print(json.dumps(summary, indent=2))
@@ -119,7 +119,7 @@ def _cmd_reconstruct(args: argparse.Namespace) -> int:
     from physgen_ros.data.samples import sample_observation
     from physgen_ros.data.storage import ShardedDataset
     from physgen_ros.inference.pipeline import Reconstructor
-    from physgen_ros.preview import write_outputs
+    from physgen_ros.replay.preview import write_outputs
     from physgen_ros.resources import default_checkpoint
 
     folder, _, index = args.sample.partition(":")
@@ -147,7 +147,7 @@ def _cmd_replay(args: argparse.Namespace) -> int:
         print(f"physgen replay: {line}", file=sys.stderr)
 
     if args.live:
-        from physgen_ros.replay_live import replay_live
+        from physgen_ros.replay.live import replay_live
 
         if args.loop and not args.restamp:
             raise ValueError("--loop needs --restamp (a node drops repeated, older stamps)")
@@ -167,7 +167,7 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     if not args.out:
         raise ValueError("physgen replay needs --out (or --live to republish over DDS)")
     from physgen_ros.inference.pipeline import Reconstructor
-    from physgen_ros.replay import replay_bag
+    from physgen_ros.replay.bag_replay import replay_bag
     from physgen_ros.resources import default_checkpoint
 
     rec = Reconstructor.from_checkpoint(args.checkpoint or default_checkpoint())

@@ -23,6 +23,7 @@ import trimesh
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
+from msg_adapters.bag_layout import GROUND_TRUTH_FILE, OBJECT_MESH_FILE, TOPICS
 from msg_adapters.camera_info import intrinsics_to_camera_info
 from msg_adapters.factory import RosbagsFactory, stamp_ns
 from msg_adapters.image import mask_to_image, rgb_to_image
@@ -32,16 +33,6 @@ from physgen_ros.geometry.camera import Intrinsics
 from physgen_ros.touch.sensor_file import HandSensors
 from physgen_ros.touch.xela import TactileReadings
 
-TOPICS = {
-    "image": ("camera/image", "sensor_msgs/msg/Image"),
-    "camera_info": ("camera/camera_info", "sensor_msgs/msg/CameraInfo"),
-    "hand_mask": ("masks/hand", "sensor_msgs/msg/Image"),
-    "object_mask": ("masks/object", "sensor_msgs/msg/Image"),
-    "joint_states": ("joint_states", "sensor_msgs/msg/JointState"),
-    "tactile": ("tactile", "sensor_msgs/msg/PointCloud2"),
-}
-GROUND_TRUTH_FILE = "ground_truth.json"
-OBJECT_MESH_FILE = "object.ply"
 REST_COUNTS = (32512, 32512, 36000)  # XELA rest values: X, Y mid-scale, Z offset
 CONTACT_RISE_COUNTS = 400  # well above the default 60-count contact threshold
 

@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 from rosbags.highlevel import AnyReader
 
+from msg_adapters.bag_layout import TOPICS
 from msg_adapters.image import image_to_rgb
-from physgen_ros.data.bags import TOPICS, sample_to_bag
+from physgen_ros.data.bags import sample_to_bag
 from physgen_ros.data.generate import GenerateConfig, generate, parse_shard
 from physgen_ros.data.grasps import GraspConfig
 from physgen_ros.data.samples import SampleConfig

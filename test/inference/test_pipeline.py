@@ -181,7 +181,7 @@ def test_replay_of_a_sample_bag_matches_the_direct_reconstruction(setup, tmp_pat
 
     from physgen_ros.data.bags import sample_to_bag
     from physgen_ros.data.shapes import rebuild_object
-    from physgen_ros.replay import replay_bag
+    from physgen_ros.replay.bag_replay import replay_bag
 
     rec, obs, (arrays, meta) = setup
     bag = sample_to_bag(

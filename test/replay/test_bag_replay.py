@@ -14,15 +14,16 @@ from rosbags.highlevel import AnyReader, AnyReaderError
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
+from msg_adapters.bag_layout import GROUND_TRUTH_FILE
 from msg_adapters.factory import RclpyFactory, stamp_ns
 from msg_adapters.joint_state import positions_to_joint_state
-from physgen_ros.data.bags import GROUND_TRUTH_FILE, BagConfig, sample_to_bag
+from physgen_ros.data.bags import BagConfig, sample_to_bag
 from physgen_ros.inference.pipeline import Reconstructor, ReconstructorConfig
 from physgen_ros.inference.sampler import SamplerConfig
 from physgen_ros.models.flow import FlowTransformer
 from physgen_ros.models.flow_config import flow_tiny
 from physgen_ros.models.vae import StructureVAE, vae_tiny
-from physgen_ros.replay import decode, replay_bag
+from physgen_ros.replay.bag_replay import decode, replay_bag
 
 JOINT_STATE = "sensor_msgs/msg/JointState"
 

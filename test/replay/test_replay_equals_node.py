@@ -32,8 +32,8 @@ from physgen_ros.models.flow import FlowTransformer
 from physgen_ros.models.flow_config import flow_tiny
 from physgen_ros.models.vae import StructureVAE, vae_tiny
 from physgen_ros.nodes.reconstruction_node import ReconstructionNode
-from physgen_ros.replay import replay_bag
-from physgen_ros.replay_live import replay_live
+from physgen_ros.replay.bag_replay import replay_bag
+from physgen_ros.replay.live import replay_live
 
 TIMEOUT = 60.0
 CFG = BagConfig(frames=2)  # the node reconstructs the newest frame, replay every frame

@@ -5,7 +5,7 @@
 ``.bag``); a folder whose ``metadata.yaml`` is missing or unreadable is opened through its
 storage files. Where that fails, on opening (a cut MCAP has no footer) or part-way through
 (a damaged sqlite page, a broken chunk), the bag's storage files are read by
-:mod:`physgen_ros.bag_recovery` instead, and ``log`` gets one line: what was recovered per
+:mod:`physgen_ros.replay.bag_recovery` instead, and ``log`` gets one line: what was recovered per
 topic and where each file ends. A switch part-way continues after the messages already given,
 so a consumer sees each message once, in time order.
 
@@ -40,14 +40,14 @@ try:  # rosbags' zstd: the standard library's from Python 3.14, its backport bef
 except ImportError:
     from backports import zstd
 
-from physgen_ros.bag_recovery import (
+from physgen_ros.replay.bag_recovery import (
     MCAP_MAGIC,
     BagDamagedError,
     RawMessage,
     Recovery,
     recover_mcap,
 )
-from physgen_ros.bag_recovery_sqlite import SQLITE_MAGIC, recover_sqlite
+from physgen_ros.replay.bag_recovery_sqlite import SQLITE_MAGIC, recover_sqlite
 
 # what reading a damaged file raises, depending on the layer that meets the damage (found by
 # cutting and garbling bags at random offsets): rosbags, its sqlite driver, the decompressors

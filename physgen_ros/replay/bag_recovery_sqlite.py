@@ -4,7 +4,7 @@ A cut database is shorter than its header's page count, which sqlite calls malfo
 though the pages before the cut are intact: it is read from a zero-padded temporary copy,
 where only the zero pages fail. A damaged page stops a scan of the messages table; the ids
 after it are probed one at a time and the scan resumes at the first that reads. The result
-is a :class:`~physgen_ros.bag_recovery.Recovery`, as for MCAP. Nothing here imports ROS.
+is a :class:`~physgen_ros.replay.bag_recovery.Recovery`, as for MCAP. Nothing here imports ROS.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ import sqlite3
 import tempfile
 from pathlib import Path
 
-from physgen_ros.bag_recovery import BagDamagedError, RawMessage, Recovery
+from physgen_ros.replay.bag_recovery import BagDamagedError, RawMessage, Recovery
 
 SQLITE_MAGIC = b"SQLite format 3\x00"
 _MAX_FAILED_PROBES = 4096  # consecutive unreadable row ids before giving up

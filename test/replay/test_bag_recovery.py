@@ -29,16 +29,16 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
 import physgen_ros
-from physgen_ros.bag_recovery import BagDamagedError
-from physgen_ros.bag_source import BagSource, recover
+from msg_adapters.bag_layout import GROUND_TRUTH_FILE
 from physgen_ros.cli import main
-from physgen_ros.data.bags import GROUND_TRUTH_FILE
 from physgen_ros.inference.pipeline import Reconstructor
 from physgen_ros.models.checkpoint import save_checkpoint
 from physgen_ros.models.flow import FlowTransformer
 from physgen_ros.models.flow_config import flow_tiny
 from physgen_ros.models.vae import StructureVAE, vae_tiny
-from physgen_ros.replay import replay_bag
+from physgen_ros.replay.bag_recovery import BagDamagedError
+from physgen_ros.replay.bag_replay import replay_bag
+from physgen_ros.replay.bag_source import BagSource, recover
 
 SAMPLE = Path(physgen_ros.__file__).parent / "sample_bags" / "heldout_mug_97"
 MCAP_FILE = "heldout_mug_97.mcap"
@@ -169,7 +169,7 @@ def test_a_bag_cut_at_95_percent_reconstructs_every_whole_group(stage_a, tmp_pat
     assert expected["masks/object"] == 2 < expected["camera/image"]  # the third group is cut
     # what is counted here is frames; writing each one's files (a rendered preview) would
     # take most of the time, and the 60 % test checks them
-    monkeypatch.setattr("physgen_ros.replay.write_outputs", lambda *args: {})
+    monkeypatch.setattr("physgen_ros.replay.bag_replay.write_outputs", lambda *args: {})
     lines = []
     rec = Reconstructor.from_checkpoint(stage_a)
     summary = replay_bag(_copy_bag(tmp_path / "bag", cut), rec, tmp_path / "out", log=lines.append)

@@ -15,7 +15,7 @@ Decoding: rosbags refuses some messages that rclpy serialised (rclpy pads a Join
 velocity or effort with 8 bytes: "CDR message size mismatch"), so a message rosbags cannot
 read is decoded by rclpy instead (:func:`decode`); the adapters take either kind.
 
-Reading: :class:`~physgen_ros.bag_source.BagSource`, so a cut or damaged bag (a recorder that
+Reading: :class:`~physgen_ros.replay.bag_source.BagSource`, so a cut or damaged bag (a recorder that
 lost power) replays the complete messages it still holds; ``log`` gets one line saying what was
 recovered, and the summary carries it as ``recovered``.
 """
@@ -32,13 +32,13 @@ import trimesh
 from rosbags.highlevel import AnyReaderError
 from rosbags.serde import SerdeError
 
+from msg_adapters.bag_layout import GROUND_TRUTH_FILE, OBJECT_MESH_FILE, TOPICS
 from msg_adapters.factory import rclpy_class
-from physgen_ros.bag_source import BagSource
-from physgen_ros.data.bags import GROUND_TRUTH_FILE, OBJECT_MESH_FILE, TOPICS
 from physgen_ros.geometry.transforms import pose_matrix
 from physgen_ros.inference.observation_builder import BuilderConfig, ObservationBuilder
 from physgen_ros.inference.pipeline import Reconstructor
-from physgen_ros.preview import write_outputs
+from physgen_ros.replay.bag_source import BagSource
+from physgen_ros.replay.preview import write_outputs
 
 DEFAULT_TOPICS = {key: topic for key, (topic, _) in TOPICS.items()}  # same names as the node
 

@@ -2,9 +2,9 @@
 
 Each bundled bag (``physgen_ros/sample_bags/``, made by ``physgen data to-bag`` from held-out
 grasps: object families and instances never seen in training) is replayed with
-:func:`physgen_ros.replay.replay_bag` — the synchroniser, ObservationBuilder and Reconstructor
-the live node uses — on the shipped Stage A checkpoint. For every bag it writes the mesh
-(``object.ply``/``object.glb``, metres, camera frame), ``pose.json``, ``preview.png`` and
+:func:`physgen_ros.replay.bag_replay.replay_bag` — the synchroniser, ObservationBuilder and
+Reconstructor the live node uses — on the shipped Stage A checkpoint. For every bag it writes the
+mesh (``object.ply``/``object.glb``, metres, camera frame), ``pose.json``, ``preview.png`` and
 ``metrics.json`` against the bag's ground truth into ``OUT/<bag>/frame_0000/``, and a
 ``summary.json`` for the whole run. Nothing is downloaded.
 """
@@ -17,10 +17,10 @@ from dataclasses import replace
 from pathlib import Path
 
 from physgen_ros.inference.pipeline import Reconstructor
-from physgen_ros.replay import replay_bag
+from physgen_ros.replay.bag_replay import replay_bag
 from physgen_ros.resources import default_checkpoint
 
-SAMPLE_BAGS = Path(__file__).resolve().parent / "sample_bags"
+SAMPLE_BAGS = Path(__file__).resolve().parents[1] / "sample_bags"  # physgen_ros/sample_bags/
 
 
 def bundled_bags() -> list[Path]:

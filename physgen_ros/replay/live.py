@@ -1,10 +1,10 @@
 """``physgen replay BAG --live``: republish a recorded rosbag2 over DDS for the live node.
 
-Where :func:`physgen_ros.replay.replay_bag` feeds a bag to the node's code in-process, this
-feeds it to a running node over real topics: the bag's input topics (the same keys and
-``--remap`` names as ``replay_bag``: ``topics`` maps a key to the bag's topic) are published
-under the node's subscription names (``replay.DEFAULT_TOPICS``, relative, so a ``namespace``
-moves them), at the recorded pace divided by ``rate``.
+Where :func:`physgen_ros.replay.bag_replay.replay_bag` feeds a bag to the node's code in-process,
+this feeds it to a running node over real topics: the bag's input topics (the same keys and
+``--remap`` names as ``replay_bag``: ``topics`` maps a key to the bag's topic) are published under
+the node's subscription names (``bag_replay.DEFAULT_TOPICS``, relative, so a ``namespace`` moves
+them), at the recorded pace divided by ``rate``.
 
 - Messages: the bag's CDR bytes are rclpy's serialisation, so each is decoded straight into its
   rclpy class (``rclpy.serialization.deserialize_message``); nothing is converted field by field.
@@ -25,7 +25,7 @@ moves them), at the recorded pace divided by ``rate``.
   clock). With ``loop`` and recorded stamps each pass repeats the same stamps, and a consumer
   that keeps the newest group (ours does) sees nothing new after the first pass: loop with
   ``restamp=True``.
-- Bags: read through :class:`~physgen_ros.bag_source.BagSource`, as ``replay_bag``: a cut or
+- Bags: read through :class:`~physgen_ros.replay.bag_source.BagSource`, as ``replay_bag``: a cut or
   damaged bag publishes the complete messages it still holds, and ``log`` gets one line on
   what was recovered (before anything is published, unless the damage shows only part-way).
 """
@@ -44,8 +44,8 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.serialization import deserialize_message
 
 from msg_adapters.factory import rclpy_class
-from physgen_ros.bag_source import BagSource
-from physgen_ros.replay import DEFAULT_TOPICS
+from physgen_ros.replay.bag_replay import DEFAULT_TOPICS
+from physgen_ros.replay.bag_source import BagSource
 
 PUBLISHER_QOS = QoSProfile(
     reliability=ReliabilityPolicy.RELIABLE,
@@ -90,7 +90,8 @@ def replay_live(
     ----------
     bag : rosbag2 folder (MCAP or sqlite3).
     rate : speed factor (2: twice as fast); must be > 0.
-    topics : key → the bag's topic name, overriding ``replay.DEFAULT_TOPICS`` (as ``replay_bag``).
+    topics : key → the bag's topic name, overriding ``bag_replay.DEFAULT_TOPICS`` (as
+      ``replay_bag``).
     context : an initialised rclpy context to publish in; None: a private one, shut down after.
     loop : start again at the end until the context shuts down (or KeyboardInterrupt).
     restamp : shift header stamps to now, see the module docstring (default: recorded stamps).

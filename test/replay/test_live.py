@@ -20,7 +20,7 @@ from sensor_msgs.msg import CameraInfo, Image, JointState, PointCloud2
 
 from msg_adapters.factory import stamp_ns
 from physgen_ros.data.bags import BagConfig, sample_to_bag
-from physgen_ros.replay_live import PUBLISHER_QOS, replay_live
+from physgen_ros.replay.live import PUBLISHER_QOS, replay_live
 
 CFG = BagConfig(frames=6, rate_hz=5.0)  # a 1.005 s span: long enough to time
 TYPES = {

@@ -1,0 +1,15 @@
+"""What a sample bag holds: the live node's input topics (relative names, message types) under
+the keys the observation builder uses, and the files beside the rosbag2 (``physgen data
+to-bag`` writes them; replay and the demo read them for ``camera_T_root`` and metrics).
+"""
+
+TOPICS = {
+    "image": ("camera/image", "sensor_msgs/msg/Image"),
+    "camera_info": ("camera/camera_info", "sensor_msgs/msg/CameraInfo"),
+    "hand_mask": ("masks/hand", "sensor_msgs/msg/Image"),
+    "object_mask": ("masks/object", "sensor_msgs/msg/Image"),
+    "joint_states": ("joint_states", "sensor_msgs/msg/JointState"),
+    "tactile": ("tactile", "sensor_msgs/msg/PointCloud2"),
+}
+GROUND_TRUTH_FILE = "ground_truth.json"
+OBJECT_MESH_FILE = "object.ply"
