@@ -225,7 +225,8 @@ def _cmd_eval(args: argparse.Namespace) -> int:
 
 
 def _bench_registry() -> dict[str, Callable[[argparse.Namespace], dict]]:
-    from physgen_ros.eval import bench_hand, benchmark
+    from physgen_ros.bench import benchmark
+    from physgen_ros.bench import hand_sdf as bench_hand
 
     return {
         "sdf": lambda a: benchmark.bench_sdf(repeats=a.repeats),
@@ -239,7 +240,7 @@ def _bench_registry() -> dict[str, Callable[[argparse.Namespace], dict]]:
 def _bench_node(args: argparse.Namespace) -> dict:
     import yaml
 
-    from physgen_ros.eval.bench_node import bench_node
+    from physgen_ros.bench.node import bench_node
 
     params = {}
     for item in args.param:

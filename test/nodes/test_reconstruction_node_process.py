@@ -9,7 +9,8 @@ arrives, the node takes its inputs at their rates, and it shuts down cleanly. Ti
 benchmark's business (``physgen bench node``), not asserted here.
 """
 
-from physgen_ros.eval.bench_node import CAMERA_HZ, JOINTS_HZ, TACTILE_HZ, bench_node
+from physgen_ros.bench.node import bench_node
+from physgen_ros.bench.node_probe import CAMERA_HZ, JOINTS_HZ, TACTILE_HZ
 from physgen_ros.resources import default_checkpoint
 
 

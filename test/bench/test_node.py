@@ -1,7 +1,7 @@
 """``bench_node`` smoke test: the node in its own process, tiny untrained models, one request."""
 
 import physgen_ros.resources
-from physgen_ros.eval.bench_node import bench_node
+from physgen_ros.bench.node import bench_node
 
 
 def test_bench_node_without_a_shipped_checkpoint_runs_tiny_models(monkeypatch):

@@ -16,7 +16,7 @@ import numpy as np
 import torch
 import trimesh
 
-from physgen_ros.eval.benchmark import machine_info, time_calls
+from physgen_ros.bench.benchmark import machine_info, time_calls
 
 
 def _forward_backward(model, q: torch.Tensor, placement, root: np.ndarray) -> None:

@@ -26,7 +26,6 @@ import signal
 import subprocess
 import sys
 import tempfile
-import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -34,9 +33,9 @@ from typing import Any
 import numpy as np
 import yaml
 
-from physgen_ros.eval.benchmark import machine_info
+from physgen_ros.bench.benchmark import machine_info
+from physgen_ros.bench.node_probe import CAMERA_HZ, JOINTS_HZ, TACTILE_HZ, Probe
 
-CAMERA_HZ, JOINTS_HZ, TACTILE_HZ = 15.0, 100.0, 100.0
 CAMERA_FRAME = "camera_color_optical_frame"
 START_TIMEOUT_S = 120.0  # node start: imports, checkpoint, hand model
 REQUEST_TIMEOUT_S = 600.0
@@ -110,122 +109,6 @@ def _peak_rss_mb(pid: int) -> float:
         if line.startswith("VmHWM:"):
             return int(line.split()[1]) / 1024.0  # kB
     raise RuntimeError(f"no VmHWM in /proc/{pid}/status")
-
-
-class _Probe:
-    """Publishers on the node's inputs, a raw Marker subscription, the service client and a
-    streaming thread, in a private rclpy context."""
-
-    def __init__(self, namespace: str, msgs: dict) -> None:
-        import rclpy
-        from diagnostic_msgs.msg import DiagnosticArray
-        from rclpy.executors import SingleThreadedExecutor
-        from rclpy.qos import qos_profile_sensor_data
-        from sensor_msgs.msg import CameraInfo, Image, JointState, PointCloud2
-        from std_srvs.srv import Trigger
-        from visualization_msgs.msg import Marker
-
-        self.context = rclpy.Context()
-        rclpy.init(context=self.context)
-        self.node = rclpy.create_node("bench_probe", namespace=namespace, context=self.context)
-        types = {
-            "image": (Image, "camera/image"),
-            "camera_info": (CameraInfo, "camera/camera_info"),
-            "object_mask": (Image, "masks/object"),
-            "hand_mask": (Image, "masks/hand"),
-            "joint_states": (JointState, "joint_states"),
-            "tactile": (PointCloud2, "tactile"),
-        }
-        self.pubs = {
-            k: self.node.create_publisher(cls, topic, qos_profile_sensor_data)
-            for k, (cls, topic) in types.items()
-        }
-        self.msgs = msgs
-        self.markers: list[tuple[float, bytes]] = []
-        self.diagnostics: list[Any] = []
-        node_ns = f"{namespace}/reconstruction_node/"
-        self.node.create_subscription(
-            Marker,
-            node_ns + "object_marker",
-            lambda raw: self.markers.append((time.perf_counter(), raw)),
-            1,
-            raw=True,
-        )
-        self.node.create_subscription(DiagnosticArray, "/diagnostics", self.diagnostics.append, 10)
-        self.client = self.node.create_client(Trigger, node_ns + "reconstruct")
-        self.trigger_type = Trigger
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self._spin = threading.Thread(target=self.executor.spin, daemon=True)
-        self._spin.start()
-        self._stop = threading.Event()
-        self._stream = threading.Thread(target=self._publish_loop, daemon=True)
-
-    def start_streaming(self) -> None:
-        self._stream.start()
-
-    def _publish_loop(self) -> None:
-        """Camera group, joints and tactile at their rates, stamped with the current time
-        (sensors a millisecond before the image, as in the bags)."""
-        periods = {
-            "camera": 1 / CAMERA_HZ,
-            "joint_states": 1 / JOINTS_HZ,
-            "tactile": 1 / TACTILE_HZ,
-        }
-        due = dict.fromkeys(periods, time.monotonic())
-        while not self._stop.is_set():
-            now = time.monotonic()
-            stamp = time.time_ns()
-            for stream, period in periods.items():
-                if now < due[stream]:
-                    continue
-                due[stream] += period
-                if stream == "camera":
-                    for key in ("image", "camera_info", "object_mask", "hand_mask"):
-                        self._publish(key, stamp)
-                else:
-                    self._publish(stream, stamp - 1_000_000)
-            time.sleep(max(0.0, min(due.values()) - time.monotonic()))
-
-    def _publish(self, key: str, stamp_ns: int) -> None:
-        msg = self.msgs[key]
-        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
-        self.pubs[key].publish(msg)
-
-    def trigger(self, timeout: float, alive: Any = lambda: True) -> Any:
-        """Call ``~/reconstruct``; raise if it does not answer in ``timeout`` or ``alive()``
-        turns false (the node process died)."""
-        future = self.client.call_async(self.trigger_type.Request())
-        deadline = time.monotonic() + timeout
-        while not future.done():
-            if time.monotonic() > deadline:
-                raise TimeoutError(f"~/reconstruct did not answer within {timeout:.0f} s")
-            if not alive():
-                raise RuntimeError("the node process died during the request")
-            time.sleep(0.002)
-        return future.result()
-
-    def node_rates(self) -> dict[str, float]:
-        """Input rates the node reported on its last diagnostics [Hz]."""
-        for msg in reversed(self.diagnostics):
-            for status in msg.status:
-                if status.name.startswith("reconstruction_node"):
-                    return {
-                        kv.key[len("rate_") : -len("_hz")]: float(kv.value)
-                        for kv in status.values
-                        if kv.key.startswith("rate_")
-                    }
-        return {}
-
-    def close(self) -> None:
-        import rclpy
-
-        self._stop.set()
-        if self._stream.is_alive():
-            self._stream.join(timeout=5.0)
-        self.executor.shutdown()
-        self.node.destroy_node()
-        rclpy.shutdown(context=self.context)
 
 
 def bench_node(
@@ -309,7 +192,7 @@ def bench_node(
         t_start = time.monotonic()
         _log(t_start, f"node started (pid {proc.pid}), model: {model}")
         try:
-            probe = _Probe(namespace, msgs)
+            probe = Probe(namespace, msgs)
             if not probe.client.wait_for_service(timeout_sec=START_TIMEOUT_S):
                 raise RuntimeError(f"the node did not start; its log:\n{_tail(log_path)}")
             _log(t_start, "service up; streaming the inputs")
