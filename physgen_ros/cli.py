@@ -187,7 +187,8 @@ def _cmd_eval(args: argparse.Namespace) -> int:
 
     import yaml
 
-    from physgen_ros.eval.protocol import EvalConfig, run_eval
+    from physgen_ros.eval.config import EvalConfig
+    from physgen_ros.eval.protocol import run_eval
     from physgen_ros.resources import default_checkpoint
 
     data = yaml.safe_load(Path(args.config).read_text()) or {}

@@ -43,10 +43,8 @@ from __future__ import annotations
 
 import functools
 import json
-import math
 import time
-from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import asdict, dataclass, field
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -54,10 +52,9 @@ import numpy as np
 
 from physgen_ros.data.catalog import rebuild_object
 from physgen_ros.data.storage import ShardedDataset
-from physgen_ros.eval.metrics import (
-    evaluate_reconstruction,
-    is_valid_mesh,
-)
+from physgen_ros.eval.aggregate import aggregate, aggregate_per_object, jsonable, per_bin_spread
+from physgen_ros.eval.config import MODEL_METHODS, EvalConfig, occlusion_bin
+from physgen_ros.eval.metrics import evaluate_reconstruction, is_valid_mesh
 from physgen_ros.eval.noise import NoiseSpec, noise_rng, perturb_observation
 from physgen_ros.eval.predict import (
     HandCache,
@@ -68,226 +65,7 @@ from physgen_ros.eval.predict import (
     predict_model,
 )
 from physgen_ros.eval.qualitative import QualitativeRow, pick_spread, render_grid
-from physgen_ros.eval.report import (
-    ALL_BIN,
-    PHYSICS_METRICS,
-    POSE_METRICS,
-    RECONSTRUCTION_METRICS,
-    TABLE_METRICS,
-    plot_metrics,
-    render_per_object,
-    render_tables,
-)
-
-METHODS = ("ours", "ours_no_guidance", "baseline")
-MODEL_METHODS = frozenset({"ours", "ours_no_guidance"})
-__all__ = [
-    "ALL_BIN",
-    "METHODS",
-    "MODEL_METHODS",
-    "PHYSICS_METRICS",
-    "POSE_METRICS",
-    "RECONSTRUCTION_METRICS",
-    "TABLE_METRICS",
-    "EvalConfig",
-    "aggregate",
-    "load_variants",
-    "occlusion_bin",
-    "per_bin_spread",
-    "render_tables",
-    "run_eval",
-]
-
-
-@dataclass(frozen=True)
-class EvalConfig:
-    """One evaluation run.
-
-    test : dataset folder (``ShardedDataset``) of grasp samples; max_samples : first N grasp
-    samples (None: all); seeds : one prediction per seed and sample; methods : among
-    :data:`METHODS`; checkpoint : Stage A folder for ``Reconstructor.from_checkpoint`` (None:
-    model methods need a reconstructor passed to :func:`run_eval`, else they are skipped);
-    bins : K equal-width occlusion bins over [0, 1]; k : best-of-K of the model methods;
-    variants : method name → Stage A folder, each evaluated like ``ours``; noise : input noise
-    settings (:class:`~physgen_ros.eval.noise.NoiseSpec` or ``{name, kind, magnitude}``);
-    qualitative : rows of ``qualitative.png`` (0: none); sample_stride : every n-th grasp
-    sample of ``test`` (applied before ``max_samples``: views of every grasp, spread over the
-    folder); samples_per_bin : at most this many samples per occlusion bin, evenly spread
-    over each bin's samples in folder order (None: all) — the held-out views are mostly
-    lightly occluded, so a budget spent evenly over the folder leaves B4/B5 nearly empty;
-    noise_methods : the methods rerun under each noise setting (None: all).
-    """
-
-    test: str
-    max_samples: int | None = None
-    sample_stride: int = 1
-    samples_per_bin: int | None = None
-    noise_methods: tuple[str, ...] | None = None
-    seeds: tuple[int, ...] = (42,)
-    methods: tuple[str, ...] = METHODS
-    checkpoint: str | None = None
-    bins: int = 5
-    k: int = 1
-    variants: dict[str, str] = field(default_factory=dict)
-    noise: tuple[NoiseSpec, ...] = ()
-    qualitative: int = 6
-    metric_kwargs: dict = field(default_factory=dict)  # evaluate_reconstruction counts (tests)
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "test", str(self.test))
-        object.__setattr__(self, "seeds", tuple(int(s) for s in self.seeds))
-        object.__setattr__(self, "methods", tuple(str(m) for m in self.methods))
-        if self.checkpoint is not None:
-            object.__setattr__(self, "checkpoint", str(self.checkpoint))
-        if self.noise_methods is not None:
-            object.__setattr__(self, "noise_methods", tuple(str(m) for m in self.noise_methods))
-            unknown = [m for m in self.noise_methods if m not in (*self.methods, *self.variants)]
-            if unknown:
-                raise ValueError(f"noise_methods {unknown} are not among the methods or variants")
-        if self.samples_per_bin is not None and self.samples_per_bin < 1:
-            raise ValueError(f"samples_per_bin must be ≥ 1 or None, got {self.samples_per_bin}")
-        if self.sample_stride < 1:
-            raise ValueError(f"sample_stride must be ≥ 1, got {self.sample_stride}")
-        if not isinstance(self.variants, Mapping):
-            raise ValueError(f"variants must map method names to folders, got {self.variants!r}")
-        object.__setattr__(self, "variants", {str(k): str(v) for k, v in self.variants.items()})
-        object.__setattr__(
-            self,
-            "noise",
-            tuple(
-                n if isinstance(n, NoiseSpec) else NoiseSpec.from_dict(dict(n)) for n in self.noise
-            ),
-        )
-        unknown = [m for m in self.methods if m not in METHODS]
-        if unknown:
-            raise ValueError(f"unknown methods {unknown}; choose from {list(METHODS)}")
-        if not self.methods and not self.variants:
-            raise ValueError("methods must not be empty")
-        if len(set(self.methods)) != len(self.methods):
-            raise ValueError(f"methods are repeated: {list(self.methods)}")
-        clash = [v for v in self.variants if v in METHODS or not v]
-        if clash:
-            raise ValueError(f"variant names must be new method names, got {clash}")
-        names = [n.name for n in self.noise]
-        if len(set(names)) != len(names):
-            raise ValueError(f"noise names are repeated: {names}")
-        if not self.seeds:
-            raise ValueError("seeds must not be empty")
-        if self.bins < 1:
-            raise ValueError(f"bins must be ≥ 1, got {self.bins}")
-        if self.k < 1:
-            raise ValueError(f"k must be ≥ 1, got {self.k}")
-        if self.max_samples is not None and self.max_samples < 1:
-            raise ValueError(f"max_samples must be ≥ 1 or None, got {self.max_samples}")
-        if self.qualitative < 0:
-            raise ValueError(f"qualitative must be ≥ 0, got {self.qualitative}")
-
-    @classmethod
-    def from_dict(cls, data: dict) -> EvalConfig:
-        unknown = set(data) - {f for f in cls.__dataclass_fields__}
-        if unknown:
-            raise ValueError(f"unknown EvalConfig keys: {sorted(unknown)}")
-        return cls(**data)
-
-    def to_dict(self) -> dict:
-        d = asdict(self)
-        d["seeds"], d["methods"] = list(self.seeds), list(self.methods)
-        d["noise"] = [asdict(n) for n in self.noise]
-        if self.noise_methods is not None:
-            d["noise_methods"] = list(self.noise_methods)
-        return d
-
-    @property
-    def bin_names(self) -> list[str]:
-        return [f"B{i + 1}" for i in range(self.bins)]
-
-
-def occlusion_bin(ratio: float, bins: int = 5) -> str:
-    """``"B1"``…``"BK"`` of an occlusion ratio in [0, 1] (equal width, 1.0 falls in BK)."""
-    r = float(ratio)
-    if not (0.0 <= r <= 1.0):
-        raise ValueError(f"occlusion ratio must be in [0, 1], got {r}")
-    return f"B{min(int(r * bins), bins - 1) + 1}"
-
-
-# ------------------------------------------------------------------ aggregation
-def _finite(values: Iterable[float]) -> list[float]:
-    return [float(x) for x in values if x is not None and math.isfinite(float(x))]
-
-
-def _finite_mean(values: Iterable[float]) -> float | None:
-    v = _finite(values)
-    return float(np.mean(v)) if v else None
-
-
-def _finite_median(values: Iterable[float]) -> float | None:
-    v = _finite(values)
-    return float(np.median(v)) if v else None
-
-
-def aggregate(records: Sequence[dict], methods: Sequence[str], bin_names: Sequence[str]) -> dict:
-    """results[method][bin][metric]: means over the valid records of each cell, plus ``n``
-    (valid), ``n_total``, ``valid_rate``, ``timings_ms`` (mean per stage) and
-    ``timings_median_ms`` (median per stage). Pass the records of one noise setting."""
-    results: dict[str, dict] = {}
-    for method in methods:
-        rows = [r for r in records if r["method"] == method]
-        per_bin: dict[str, dict] = {}
-        for b in [*bin_names, ALL_BIN]:
-            cell = rows if b == ALL_BIN else [r for r in rows if r["bin"] == b]
-            valid = [r for r in cell if r["valid"]]
-            keys = sorted({k for r in valid for k in r["metrics"]})
-            stages = sorted({k for r in valid for k in r["timings_ms"]})
-            entry: dict[str, Any] = {
-                k: _finite_mean(r["metrics"].get(k) for r in valid) for k in keys
-            }
-            if not keys:
-                entry.update({k: None for k, _, _ in TABLE_METRICS})
-            entry["n"] = len(valid)
-            entry["n_total"] = len(cell)
-            entry["valid_rate"] = len(valid) / len(cell) if cell else None
-            entry["timings_ms"] = {
-                s: _finite_mean(r["timings_ms"].get(s) for r in valid) for s in stages
-            }
-            entry["timings_median_ms"] = {
-                s: _finite_median(r["timings_ms"].get(s) for r in valid) for s in stages
-            }
-            per_bin[b] = entry
-        results[method] = per_bin
-    return results
-
-
-def aggregate_per_object(records: Sequence[dict], methods: Sequence[str]) -> dict:
-    """results[method][object][metric]: :func:`aggregate`'s cells per object instead of per
-    occlusion bin (which of a user's objects fail)."""
-    objects = sorted({str(r["object"]) for r in records})
-    by_object = aggregate([{**r, "bin": str(r["object"])} for r in records], methods, objects)
-    return {m: {o: cells[o] for o in objects} for m, cells in by_object.items()}
-
-
-def _jsonable(obj: Any) -> Any:
-    if isinstance(obj, dict):
-        return {k: _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, float | np.floating):
-        return float(obj) if math.isfinite(float(obj)) else None
-    if isinstance(obj, np.integer):
-        return int(obj)
-    return obj
-
-
-def per_bin_spread(ratios: Sequence[tuple[int, float]], bins: int, n: int) -> list[int]:
-    """Up to ``n`` sample indices per occlusion bin, evenly spaced within each bin's samples
-    (in the given order), returned in that order."""
-    by_bin: dict[str, list[int]] = {}
-    for i, r in ratios:
-        by_bin.setdefault(occlusion_bin(r, bins), []).append(i)
-    keep: set[int] = set()
-    for members in by_bin.values():
-        picks = np.rint(np.linspace(0, len(members) - 1, min(n, len(members)))).astype(int)
-        keep.update(members[p] for p in picks)
-    return [i for i, _ in ratios if i in keep]
+from physgen_ros.eval.report import plot_metrics, render_per_object, render_tables
 
 
 # -------------------------------------------------------------------------- run
@@ -302,7 +80,7 @@ class _Progress:
         suffix = "" if shard is None else f".{shard[0]}-of-{shard[1]}"
         self.path = out / f"records.partial{suffix}.jsonl"
         self.records: dict[tuple, dict] = {}
-        header = json.dumps({"config": _jsonable(cfg.to_dict())})
+        header = json.dumps({"config": jsonable(cfg.to_dict())})
         for path in sorted(out.glob("records.partial*.jsonl")):
             lines = path.read_text().splitlines()
             if lines and lines[0] != header:
@@ -325,7 +103,7 @@ class _Progress:
         self._file.flush()
 
     def append(self, rec: dict) -> None:
-        self._file.write(json.dumps(_jsonable(rec)) + "\n")
+        self._file.write(json.dumps(jsonable(rec)) + "\n")
         self._file.flush()
 
     def close(self) -> None:
@@ -576,15 +354,15 @@ def run_eval(
     # skipped methods are listed in meta.json and tables.md; results.json holds measured ones
     files = [out / "results.json", out / "per_object.json", out / "records.json",
              out / "meta.json", out / "tables.md"]
-    (out / "results.json").write_text(json.dumps(_jsonable(results), indent=2))
-    (out / "per_object.json").write_text(json.dumps(_jsonable(per_object), indent=2))
+    (out / "results.json").write_text(json.dumps(jsonable(results), indent=2))
+    (out / "per_object.json").write_text(json.dumps(jsonable(per_object), indent=2))
     if robustness:
-        (out / "robustness.json").write_text(json.dumps(_jsonable(robustness), indent=2))
+        (out / "robustness.json").write_text(json.dumps(jsonable(robustness), indent=2))
         files.append(out / "robustness.json")
-    (out / "records.json").write_text(json.dumps(_jsonable(records), indent=1))
+    (out / "records.json").write_text(json.dumps(jsonable(records), indent=1))
     (out / "meta.json").write_text(
         json.dumps(
-            _jsonable(
+            jsonable(
                 {
                     "config": cfg.to_dict(),
                     "methods": methods,

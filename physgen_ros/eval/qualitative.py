@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
+from physgen_ros.eval.config import occlusion_bin
 from physgen_ros.geometry.camera import Intrinsics
 from physgen_ros.geometry.render import RenderConfig, SceneItem, render
 
@@ -48,8 +49,6 @@ def pick_spread(
     yet, if it has one. The eval folders are grouped by object, so without this every bin's
     first sample can be the same object and the grid shows one box four times.
     """
-    from physgen_ros.eval.protocol import occlusion_bin
-
     if n <= 0:
         return []
     group = (lambda s: groups.get(s, s)) if groups is not None else (lambda s: s)

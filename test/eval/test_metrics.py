@@ -18,9 +18,6 @@ from scipy.spatial.transform import Rotation
 from physgen_ros.eval.metrics import (
     FSCORE_THRESHOLD,
     MAX_VOXEL_CELLS,
-    _cell_range,
-    _column_parity,
-    _prepare,
     chamfer_distance,
     earth_movers_distance,
     evaluate_reconstruction,
@@ -32,6 +29,7 @@ from physgen_ros.eval.metrics import (
     shape_normalization,
     voxel_iou,
 )
+from physgen_ros.eval.occupancy import _cell_range, _column_parity, _prepare
 from physgen_ros.eval.pose_metrics import (
     aabb_iou_3d,
     add_s_accuracy,

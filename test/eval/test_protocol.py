@@ -14,17 +14,12 @@ from physgen_ros.data.generate import GenerateConfig, generate
 from physgen_ros.data.grasps import GraspConfig
 from physgen_ros.data.samples import SampleConfig
 from physgen_ros.data.storage import ShardedDataset
-from physgen_ros.eval.protocol import (
-    METHODS,
-    TABLE_METRICS,
-    EvalConfig,
-    aggregate,
-    load_variants,
-    occlusion_bin,
-    per_bin_spread,
-    run_eval,
-)
+from physgen_ros.eval.aggregate import aggregate, per_bin_spread
+from physgen_ros.eval.config import METHODS, EvalConfig, occlusion_bin
+from physgen_ros.eval.predict import load_variants
+from physgen_ros.eval.protocol import run_eval
 from physgen_ros.eval.qualitative import CELL_PX, pick_spread
+from physgen_ros.eval.report import TABLE_METRICS
 from physgen_ros.hand.model import HandModel
 from physgen_ros.inference.pipeline import Reconstructor, ReconstructorConfig
 from physgen_ros.inference.sampler import GuidanceConfig, SamplerConfig
