@@ -101,8 +101,9 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
         result = train_vae(load_vae_config(args.config, args.overrides))
     else:
-        from physgen_ros.train.flow import encode_main, load_flow_config
+        from physgen_ros.train.flow import encode_main
         from physgen_ros.train.flow import main as train_flow
+        from physgen_ros.train.flow_config import load_flow_config
 
         cfg = load_flow_config(args.config, args.overrides)
         result = encode_main(cfg) if args.what == "encode" else train_flow(cfg)

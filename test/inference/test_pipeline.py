@@ -223,9 +223,9 @@ def test_principal_pose_of_a_rotated_box_is_its_axes():
 
 def test_lifted_models_get_the_data_engines_lifted_evidence(setup):
     # one code path: the live node and replay reconstruct through Reconstructor, training
-    # reads stored samples through train.flow.sample_lifted_evidence; for the same masks,
+    # reads stored samples through train.flow_data.sample_lifted_evidence; for the same masks,
     # intrinsics and placement they must give the same volume
-    from physgen_ros.train.flow import sample_lifted_evidence
+    from physgen_ros.train.flow_data import sample_lifted_evidence
 
     rec, obs, (arrays, meta) = setup
     lifted_flow = FlowTransformer(replace(flow_tiny(), lifted=True))

@@ -1,7 +1,6 @@
 """Flow training: latent sidecars, examples, the objective's physics terms, pretrain → finetune."""
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,15 +13,9 @@ from physgen_ros.geometry.lifted import lifted_evidence
 from physgen_ros.models.checkpoint import load_checkpoint, save_checkpoint
 from physgen_ros.models.vae import StructureVAE, VAEConfig
 from physgen_ros.train.config import load_config
-from physgen_ros.train.flow import (
-    FlowExamples,
-    FlowObjective,
-    FlowTrainConfig,
-    build_flow_model,
-    load_flow_config,
-    main,
-    ni_weight,
-)
+from physgen_ros.train.flow import FlowObjective, build_flow_model, main, ni_weight
+from physgen_ros.train.flow_config import FlowTrainConfig
+from physgen_ros.train.flow_data import FlowExamples
 from physgen_ros.train.latents import (
     check_latents,
     encode_latents,
@@ -394,17 +387,3 @@ def test_the_lifted_stream_trains_in_both_stages(world, tmp_path):
         load_checkpoint(world["vae"])[0],
     )
     assert warm.lifted_encoder.proj.weight.abs().sum() == 0
-
-
-def test_config_rules(tmp_path):
-    with pytest.raises(ValueError, match="one latent folder per"):
-        load_flow_config(None, ["data.train=[a, b]", "data.train_latents=[a_lat]"])
-    with pytest.raises(ValueError, match="applies to finetuning"):
-        load_flow_config(None, ["stage=pretrain", "ablation=no_touch"])
-    with pytest.raises(ValueError, match="hand_sdf"):
-        load_flow_config(None, ["loss.hand_sdf=mesh"])
-    cfg = load_flow_config(None, ["stage=finetune", "ablation=contact_only"])
-    assert cfg.model_ablation == "contact_only" and cfg.physics
-    configs = Path(__file__).resolve().parents[2] / "config"
-    for name in ("pretrain_small", "finetune_small", "tiny"):
-        load_flow_config(configs / f"train_flow_{name}.yaml")  # the shipped configs parse

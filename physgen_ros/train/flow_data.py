@@ -1,0 +1,138 @@
+"""The examples of ``physgen train flow``: object latents from the pre-encoded sidecar, the
+conditions (canvas, masks, hand latent, touch tensor, hand SDF, lifted evidence) from the
+dataset, computed with the functions the live path calls.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch.utils.data import Dataset
+
+from physgen_ros.data.storage import ShardedDataset
+from physgen_ros.geometry.camera import Intrinsics
+from physgen_ros.geometry.grid import GridPlacement
+from physgen_ros.geometry.lifted import lifted_evidence
+from physgen_ros.touch.contacts import touch_tensor
+from physgen_ros.train.flow_config import STAGES
+from physgen_ros.train.latents import check_latents
+
+
+def _pool_to(x: torch.Tensor, size: int, where: str) -> torch.Tensor:
+    """``(C, s, s[, s])`` → ``(C, size, …)`` by average pooling with the integer ratio s / size."""
+    s = x.shape[-1]
+    if s % size:
+        raise ValueError(f"{where}: size {s} is not a multiple of the model's {size}")
+    if s == size:
+        return x
+    pool = F.avg_pool3d if x.ndim == 4 else F.avg_pool2d
+    return pool(x[None], s // size)[0]
+
+
+class FlowExamples(Dataset):
+    """Flow-training examples: latents from the sidecar, conditions from the dataset.
+
+    ``ds[i]`` is a dict of float32 tensors: ``x0`` ``(C, r, r, r)`` (object latent);
+    ``image`` ``(3, W, W)`` in [0, 1] (I in pretraining, I_o = I ⊙ M_o in finetuning);
+    ``object_mask``, ``hand_mask`` ``(1, W, W)``; and in finetuning ``hand_latent``
+    ``(C, r, r, r)``, ``touch`` T = [C, D] ``(2, R, R, R)`` on the sample's placement at the
+    VAE resolution R, and (``hand_sdf=True``) ``hand_sdf`` ``(1, R, R, R)``; with
+    ``lifted=True`` (both stages) ``lifted`` ``(4, R, R, R)``, the lifted mask evidence of the
+    sample's raw masks, intrinsics and placement (``physgen_ros.geometry.lifted``, the function the
+    live path calls).
+
+    Parameters
+    ----------
+    roots, latent_roots : sequences of paths
+        Dataset folders and their latent folders (same order); latents are checked against
+        ``vae_id`` (:func:`~physgen_ros.train.latents.vae_fingerprint`).
+    stage : str
+        ``"pretrain"`` or ``"finetune"`` (every sample must then be a grasp scene).
+    resolution : int
+        The VAE resolution R (stored grids are pooled to it).
+    canvas : int
+        The model's image canvas W (stored canvases are pooled to it).
+    """
+
+    def __init__(
+        self,
+        roots: Sequence[str | Path],
+        latent_roots: Sequence[str | Path],
+        vae_id: dict[str, Any],
+        stage: str,
+        resolution: int,
+        canvas: int,
+        hand_sdf: bool = True,
+        masks: bool = True,
+        lifted: bool = False,
+    ) -> None:
+        if not roots:
+            raise ValueError("no dataset folders given")
+        if len(roots) != len(latent_roots):
+            raise ValueError(f"{len(roots)} dataset folders but {len(latent_roots)} latent folders")
+        if stage not in STAGES:
+            raise ValueError(f"stage must be one of {STAGES}, got {stage!r}")
+        self.stage, self.resolution, self.canvas = stage, int(resolution), int(canvas)
+        self.with_hand_sdf, self.masks, self.lifted = bool(hand_sdf), bool(masks), bool(lifted)
+        self.sets = [ShardedDataset(r) for r in roots]
+        self.latents = [
+            check_latents(lr, ds, vae_id) for lr, ds in zip(latent_roots, self.sets, strict=True)
+        ]
+        if stage == "finetune":
+            for ds in self.sets:
+                other = sum(ds.metadata(i).get("kind") != "grasp" for i in range(len(ds)))
+                if other:
+                    raise ValueError(
+                        f"{ds.root}: {other} of {len(ds)} samples are not grasp "
+                        "scenes; finetuning needs hands and contacts"
+                    )
+        self.index = [(d, i) for d, ds in enumerate(self.sets) for i in range(len(ds))]
+
+    def __len__(self) -> int:
+        return len(self.index)
+
+    def __getitem__(self, j: int) -> dict[str, torch.Tensor]:
+        d, i = self.index[j]
+        arrays, meta = self.sets[d][i]
+        lat = self.latents[d][i][0]
+        where = f"{self.sets[d].root} sample {i}"
+        image = torch.from_numpy(arrays["cond_image"].astype(np.float32) / 255.0).permute(2, 0, 1)
+        m_o = torch.from_numpy(arrays["cond_object_mask"].astype(np.float32))[None]
+        m_h = torch.from_numpy(arrays["cond_hand_mask"].astype(np.float32))[None]
+        if self.stage == "finetune":
+            image = image * m_o  # I_o = I ⊙ M_o
+        out = {
+            "x0": torch.from_numpy(lat["object_latent"].astype(np.float32)),
+            "image": _pool_to(image, self.canvas, where),
+        }
+        if self.masks or self.stage == "finetune":
+            out["object_mask"] = _pool_to(m_o, self.canvas, where)
+            out["hand_mask"] = _pool_to(m_h, self.canvas, where)
+        placement = GridPlacement.from_dict({**meta["placement"], "resolution": self.resolution})
+        if self.lifted:
+            out["lifted"] = torch.from_numpy(sample_lifted_evidence(arrays, meta, placement))
+        if self.stage == "finetune":
+            if "hand_latent" not in lat:
+                raise ValueError(f"{where}: no hand latent (a grasp sample without hand_sdf?)")
+            out["hand_latent"] = torch.from_numpy(lat["hand_latent"].astype(np.float32))
+            out["touch"] = torch.from_numpy(touch_tensor(arrays["contact_points"], placement))
+            if self.with_hand_sdf:
+                sdf = torch.from_numpy(arrays["hand_sdf"].astype(np.float32))[None]
+                out["hand_sdf"] = _pool_to(sdf, self.resolution, where)
+        return out
+
+
+def sample_lifted_evidence(
+    arrays: dict[str, np.ndarray], meta: dict, placement: GridPlacement
+) -> np.ndarray:
+    """The lifted evidence of a stored sample (raw masks, intrinsics; ``placement`` at the
+    resolution wanted): the same :func:`~physgen_ros.geometry.lifted.lifted_evidence` call as the
+    live path's."""
+    return lifted_evidence(
+        arrays["object_mask"], arrays.get("hand_mask"), Intrinsics(**meta["intrinsics"]), placement
+    )
