@@ -27,6 +27,7 @@ import numpy as np
 import trimesh
 
 from physgen_ros.data import families as fam
+from physgen_ros.data import tool_families as tools
 from physgen_ros.data.appearance import Appearance
 
 # Every procedural object's largest extent is kept in this range [m] (YCB: 2–25 cm).
@@ -81,10 +82,10 @@ FAMILIES: dict[str, FamilyBuilder] = {
     "banana": fam.build_banana,
     "bowl": fam.build_bowl,
     "mug": fam.build_mug,
-    "screwdriver": fam.build_screwdriver,
-    "hammer": fam.build_hammer,
-    "utensil": fam.build_utensil,
-    "clamp": fam.build_clamp,
+    "screwdriver": tools.build_screwdriver,
+    "hammer": tools.build_hammer,
+    "utensil": tools.build_utensil,
+    "clamp": tools.build_clamp,
 }
 FAMILY_NAMES = tuple(FAMILIES)
 
