@@ -43,24 +43,17 @@ import threading
 import time
 import traceback
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import replace
 from typing import Any
 
 import rclpy
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
-from rclpy.callback_groups import CallbackGroup, ReentrantCallbackGroup
+from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.exceptions import InvalidHandle
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.guard_condition import GuardCondition
 from rclpy.lifecycle import Node as LifecycleNode
 from rclpy.lifecycle import State, TransitionCallbackReturn
-from rclpy.qos import (
-    DurabilityPolicy,
-    HistoryPolicy,
-    QoSProfile,
-    ReliabilityPolicy,
-)
 from rclpy.qos_overriding_options import InvalidQosOverridesError, QoSOverridingOptions
 from rclpy.service import Service
 from rclpy.subscription import Subscription
@@ -72,74 +65,20 @@ from visualization_msgs.msg import Marker
 
 from msg_adapters.deferred import Deferred
 from msg_adapters.reconstruction import mesh_to_marker_cdr, mesh_to_shape_msg_cdr, pose_to_msg
-from physgen_ros.geometry.transforms import pose_matrix
-from physgen_ros.inference.observation_builder import IMAGE_KEYS, BuilderConfig, ObservationBuilder
+from physgen_ros.inference.observation_builder import IMAGE_KEYS, ObservationBuilder
 from physgen_ros.inference.pipeline import Reconstruction, Reconstructor
 from physgen_ros.inference.sync import StaleInput
 from physgen_ros.models.precision import precision_report
+from physgen_ros.nodes.input_polling import PolledInputs, input_qos, take_queued
 from physgen_ros.nodes.main_thread_jobs import MainThreadJobs
-from physgen_ros.nodes.unheard import unheard_publishers
-
-# Every parameter, declared in one place: name → default (see config/reconstruction_node.yaml).
-PARAMETERS: dict[str, Any] = {
-    "checkpoint": "",  # Stage A folder; empty: the shipped model
-    "autostart": True,
-    "use_hand_mask": True,  # subscribe masks/hand; false: render it from FK
-    "use_tactile": True,
-    "camera_T_root_xyz": [0.0],  # [x, y, z] [m]; [0.0] (one value): the hand description's mount
-    "camera_T_root_rpy": [0.0, 0.0, 0.0],
-    "sync_slop": 0.05,  # [s] image / masks / camera_info
-    "joint_max_age": 0.2,  # [s] before the image stamp
-    "tactile_max_age": 0.2,
-    "steps": 0,  # Euler steps; 0: the checkpoint's default (stage_a.json)
-    "k": 1,
-    "seed": 42,
-    "guidance": True,
-    "continuous": False,
-    "max_rate": 0.5,  # [Hz] continuous mode
-    "input_poll_rate": 20.0,  # [Hz] inputs are taken in batches this often (see _PolledInputs)
-}
-
-
-INPUT_DEPTH = 10  # 100 ms of a 100 Hz input: twice one 20 Hz poll period
-MAX_TAKES_PER_POLL = 4 * INPUT_DEPTH  # per input and poll: a flood cannot hold the timer
-
-
-class _PolledInputs(CallbackGroup):
-    """The group of the input subscriptions: the executor never waits on them.
-
-    rclpy's executor rebuilds its wait set in Python on every wake, ~0.5 ms each; woken by
-    every message (camera group at 15 Hz, joint_states and tactile at 100 Hz) the node spent
-    13 % of a core idle and stole the GIL from the reconstruction. A timer takes every queued
-    message at ``input_poll_rate`` instead (``_poll``): one wake per period, whatever the input
-    rates. The price is up to one period (50 ms at 20 Hz) of extra age, well below
-    ``joint_max_age``; the depth-10 queues hold two periods of a 100 Hz input. Measured
-    (``physgen bench node``, 20 s idle): 5.1 % of a core at 50 Hz, 3.5 % at 20 Hz.
-
-    The subscriptions' QoS event handlers (incompatible QoS or type warnings) belong to the
-    group too and are never waited on: their status condition stays triggered while data
-    waits in the reader, so the executor woke without end between polls (68 % of a core
-    measured). An input that hears nothing shows as ``rate_<input>_hz: 0.0`` in diagnostics.
-    """
-
-    def can_execute(self, entity: Any) -> bool:
-        return False
-
-    def beginning_execution(self, entity: Any) -> bool:
-        return False
-
-    def ending_execution(self, entity: Any) -> None:
-        pass
-
-
-def input_qos() -> QoSProfile:
-    """The inputs' default QoS: sensor data (best effort, volatile), keep last 10."""
-    return QoSProfile(
-        history=HistoryPolicy.KEEP_LAST,
-        depth=INPUT_DEPTH,
-        reliability=ReliabilityPolicy.BEST_EFFORT,
-        durability=DurabilityPolicy.VOLATILE,
-    )
+from physgen_ros.nodes.parameters import (
+    PARAMETERS,
+    builder_config,
+    configure_reconstructor,
+    mount_from,
+)
+from physgen_ros.nodes.status import reconstruction_status
+from physgen_ros.nodes.unheard import unheard_inputs
 
 
 class ReconstructionNode(LifecycleNode):
@@ -165,7 +104,7 @@ class ReconstructionNode(LifecycleNode):
         self.rec: Reconstructor | None = None
         self._handles: list[Any] = []
         self._group = ReentrantCallbackGroup()
-        self._polled = _PolledInputs()
+        self._polled = PolledInputs()
         self._inputs: list[tuple[str, Subscription, Any]] = []  # key, subscription, callback
         self._unheard_logged: set[tuple[str, str]] = set()
         self._worker = jobs or ThreadPoolExecutor(max_workers=1, thread_name_prefix="reconstruct")
@@ -188,35 +127,10 @@ class ReconstructionNode(LifecycleNode):
             rec = self._injected or Reconstructor.from_checkpoint(
                 p["checkpoint"] or _shipped_checkpoint()
             )
+            configure_reconstructor(rec, p)
             sampler = rec.cfg.sampler
-            if int(p["steps"]) > 0:
-                sampler = replace(sampler, steps=int(p["steps"]))
-            sampler = replace(
-                sampler, guidance=replace(sampler.guidance, enabled=bool(p["guidance"]))
-            )
-            rec.cfg = replace(rec.cfg, sampler=sampler, k=int(p["k"]), seed=int(p["seed"]))
             self.rec = rec
-            if len(p["camera_T_root_xyz"]) == 3:
-                mount = pose_matrix(p["camera_T_root_xyz"], p["camera_T_root_rpy"])
-            else:
-                desc = rec.hand.description
-                mount = desc.default_mount() if desc is not None else None
-                if mount is None:
-                    raise ValueError(
-                        "no camera_T_root: set camera_T_root_xyz/rpy or give the "
-                        "hand description a mount"
-                    )
-            self.builder = ObservationBuilder(
-                rec.hand,
-                mount,
-                BuilderConfig(
-                    sync_slop=float(p["sync_slop"]),
-                    joint_max_age=float(p["joint_max_age"]),
-                    tactile_max_age=float(p["tactile_max_age"]),
-                    use_hand_mask=bool(p["use_hand_mask"]),
-                    use_tactile=bool(p["use_tactile"]),
-                ),
-            )
+            self.builder = ObservationBuilder(rec.hand, mount_from(p, rec.hand), builder_config(p))
         except (ValueError, FileNotFoundError) as exc:
             self.get_logger().error(f"configure failed: {exc}")
             return TransitionCallbackReturn.FAILURE
@@ -302,19 +216,7 @@ class ReconstructionNode(LifecycleNode):
     # ------------------------------------------------------------- inputs
     def _poll(self) -> None:
         """Take every queued input message (oldest first) and hand it to its callback."""
-        for _, sub, callback in self._inputs:
-            for _ in range(MAX_TAKES_PER_POLL):
-                try:
-                    with sub.handle:
-                        taken = sub.handle.take_message(sub.msg_type, sub.raw)
-                except InvalidHandle:  # destroyed by a deactivation meanwhile
-                    break
-                if taken is None:
-                    break
-                try:
-                    callback(taken[0])
-                except Exception as exc:  # one message must not stop the executor
-                    self._fail("internal_error", f"{sub.topic_name}: {type(exc).__name__}: {exc}")
+        take_queued(self._inputs, self._fail)
 
     def _count(self, key: str) -> None:
         with self._stats_lock:
@@ -421,62 +323,21 @@ class ReconstructionNode(LifecycleNode):
         prev, t_prev = self._rate_prev
         self._rate_prev = (counts, now)
         dt = max(now - t_prev, 1e-6)
-        status = DiagnosticStatus(
-            name=f"{self.get_name()}: reconstruction", hardware_id="physgen_ros"
-        )
-        # WARN while the newest event (request or input message) failed; OK again after a
-        # success, the counts and last_error keep the history.
-        status.level = DiagnosticStatus.OK if healthy else DiagnosticStatus.WARN
-        if not healthy:
-            status.message = error
-        else:
-            status.message = "ready" if last is None else "last reconstruction ok"
-        values = {f"rate_{k}_hz": f"{(counts[k] - prev[k]) / dt:.1f}" for k in counts}
-        values.update(
-            successes=str(successes),
-            failures_total=str(sum(failures.values())),
-            last_error=error,
-        )
-        values.update({f"failures_{k}": str(v) for k, v in failures.items()})
+        prec = None
         if self.rec is not None:  # auto is resolved once per process (cached)
             prec = precision_report(self.rec.cfg.sampler.precision)
-            values["precision"] = f"{prec['resolved']} ({prec['requested']}: {prec['reason']})"
-        if last is not None:
-            values.update(
-                last_latency_ms=f"{latency:.0f}",
-                last_energies=str([round(e, 5) for e in last.energies]),
-                last_interpenetration_cm3=f"{last.interpenetration_cm3:.3f}",
-                last_contact_residual_mm=str(last.contact_residual_mm),
-                last_used_touch=str(last.used_touch),
-            )
-        unheard = self._unheard()
-        if unheard:
-            values.update({f"unheard_{k}": "; ".join(v) for k, v in unheard.items()})
-            status.level = DiagnosticStatus.WARN
-            note = "publishers it cannot hear on " + ", ".join(unheard)
-            status.message = note if healthy else f"{error}; {note}"
-        status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
+        rates = {k: (counts[k] - prev[k]) / dt for k in counts}
+        status = reconstruction_status(
+            f"{self.get_name()}: reconstruction", rates, failures, successes, healthy, error,
+            last, latency, prec, self._unheard(),
+        )
         msg = DiagnosticArray(status=[status])
         msg.header.stamp = self.get_clock().now().to_msg()
         self.diag_pub.publish(msg)
 
     def _unheard(self) -> dict[str, list[str]]:
-        """Input → the publishers on its topic that cannot reach it (unheard.py); each new
-        one is logged once."""
-        found = {}
-        for key, sub, _ in list(self._inputs):
-            try:
-                pubs = self.get_publishers_info_by_topic(sub.topic_name)
-            except (RuntimeError, InvalidHandle):  # shutting down
-                continue
-            problems = unheard_publishers(pubs, sub.qos_profile, sub.msg_type)
-            if problems:
-                found[key] = problems
-            for line in problems:
-                if (sub.topic_name, line) not in self._unheard_logged:
-                    self._unheard_logged.add((sub.topic_name, line))
-                    self.get_logger().warning(f"{sub.topic_name}: cannot hear {line}")
-        return found
+        """Input → the publishers on its topic that cannot reach it (each new one logged once)."""
+        return unheard_inputs(self, self._inputs, self._unheard_logged)
 
     def destroy_node(self) -> None:
         self._worker.shutdown(wait=True, cancel_futures=True)

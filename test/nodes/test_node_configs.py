@@ -37,7 +37,7 @@ def test_xela_can_bridge_yaml_matches_declared_parameters():
 
 
 def test_reconstruction_node_yaml_matches_declared_parameters():
-    from physgen_ros.nodes.reconstruction_node import PARAMETERS
+    from physgen_ros.nodes.parameters import PARAMETERS
 
     text = (CONFIG / "reconstruction_node.yaml").read_text()
     params = yaml.safe_load(text)["/**"]["ros__parameters"]

@@ -1,0 +1,64 @@
+"""The reconstruction node's ``/diagnostics`` status: input rates, successes, failures by kind,
+the last reconstruction's figures, the precision in use, and the publishers it cannot hear.
+
+WARN while the newest event (request or input message) failed, or while a publisher on an
+input topic cannot reach the node; OK again after a success (the counts and ``last_error``
+keep the history).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+
+from physgen_ros.inference.pipeline import Reconstruction
+
+
+def reconstruction_status(
+    name: str,
+    rates_hz: Mapping[str, float],
+    failures: Mapping[str, int],
+    successes: int,
+    healthy: bool,
+    error: str,
+    last: Reconstruction | None,
+    latency_ms: float | None,
+    precision: Mapping[str, str] | None,
+    unheard: Mapping[str, list[str]],
+) -> DiagnosticStatus:
+    """The node's status: ``rates_hz`` input → messages per second since the last status,
+    ``failures`` kind → count, ``error`` the last failure, ``last`` / ``latency_ms`` the last
+    successful reconstruction, ``precision`` its ``precision_report`` (None: not configured),
+    ``unheard`` input → the publishers that cannot reach it."""
+    status = DiagnosticStatus(name=name, hardware_id="physgen_ros")
+    status.level = DiagnosticStatus.OK if healthy else DiagnosticStatus.WARN
+    if not healthy:
+        status.message = error
+    else:
+        status.message = "ready" if last is None else "last reconstruction ok"
+    values = {f"rate_{k}_hz": f"{r:.1f}" for k, r in rates_hz.items()}
+    values.update(
+        successes=str(successes),
+        failures_total=str(sum(failures.values())),
+        last_error=error,
+    )
+    values.update({f"failures_{k}": str(v) for k, v in failures.items()})
+    if precision is not None:
+        p = precision
+        values["precision"] = f"{p['resolved']} ({p['requested']}: {p['reason']})"
+    if last is not None:
+        values.update(
+            last_latency_ms=f"{latency_ms:.0f}",
+            last_energies=str([round(e, 5) for e in last.energies]),
+            last_interpenetration_cm3=f"{last.interpenetration_cm3:.3f}",
+            last_contact_residual_mm=str(last.contact_residual_mm),
+            last_used_touch=str(last.used_touch),
+        )
+    if unheard:
+        values.update({f"unheard_{k}": "; ".join(v) for k, v in unheard.items()})
+        status.level = DiagnosticStatus.WARN
+        note = "publishers it cannot hear on " + ", ".join(unheard)
+        status.message = note if healthy else f"{error}; {note}"
+    status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
+    return status
