@@ -1,0 +1,75 @@
+"""``physgen train vae | encode | flow | ship | vae-iou``: training, and shipping a Stage A folder.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+
+def _cmd_train(args: argparse.Namespace) -> int:
+    if args.what == "ship":
+        from physgen_ros.train.config import read_config_file
+        from physgen_ros.train.ship import assemble_stage_a
+
+        if not (args.vae and args.flow and args.out):
+            raise ValueError("physgen train ship needs --vae, --flow and --out")
+        inference = read_config_file(args.inference) if args.inference else None
+        result = assemble_stage_a(args.vae, args.flow, args.out, inference=inference)
+        print(json.dumps({"out": args.out, "hand": result["hand"]}))
+        return 0
+    if args.what == "vae-iou":
+        from physgen_ros.train.vae_report import main as vae_iou
+
+        if not args.vae:
+            raise ValueError("physgen train vae-iou needs --vae")
+        print(json.dumps(vae_iou(args.vae, args.sets, args.n, args.out), indent=1))
+        return 0
+    if not args.config:
+        raise ValueError(f"physgen train {args.what} needs --config")
+    if args.what == "vae":
+        from physgen_ros.train.vae import load_vae_config
+        from physgen_ros.train.vae import main as train_vae
+
+        result = train_vae(load_vae_config(args.config, args.overrides))
+    else:
+        from physgen_ros.train.flow import encode_main
+        from physgen_ros.train.flow import main as train_flow
+        from physgen_ros.train.flow_config import load_flow_config
+
+        cfg = load_flow_config(args.config, args.overrides)
+        result = encode_main(cfg) if args.what == "encode" else train_flow(cfg)
+    print(json.dumps(result))
+    return 0
+
+
+def add_train(sub: argparse._SubParsersAction) -> None:
+    """``physgen train``."""
+    train = sub.add_parser("train", help="train a model (resumes from its out folder)")
+    train.add_argument(
+        "what",
+        choices=("vae", "encode", "flow", "ship", "vae-iou"),
+        help="vae; encode (pre-encode a flow config's datasets to latents); flow; ship "
+        "(assemble a Stage A folder from a VAE and a flow checkpoint); vae-iou (a VAE "
+        "checkpoint's occupancy IoU on --set FOLDER:KEY sets)",
+    )
+    train.add_argument("--config", help="experiment YAML/JSON (config/train_*)")
+    train.add_argument("--vae", help="ship, vae-iou: the Structure-VAE checkpoint folder")
+    train.add_argument("--flow", help="ship: the flow checkpoint folder")
+    train.add_argument(
+        "--out", help="ship: the Stage A folder to write; vae-iou: the JSON report to write"
+    )
+    train.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        dest="sets",
+        metavar="FOLDER:KEY",
+        help="vae-iou: an SDF set, e.g. datasets/grasp_test:hand_sdf (repeatable)",
+    )
+    train.add_argument("--n", type=int, default=80, help="vae-iou: examples per set, spread evenly")
+    train.add_argument(
+        "--inference", help="ship: inference defaults (config/stage_a_inference.yaml)"
+    )
+    train.add_argument("overrides", nargs="*", help="dotted overrides, e.g. optim.lr=3e-4")
+    train.set_defaults(func=_cmd_train)
