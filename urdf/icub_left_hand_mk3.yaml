@@ -1,5 +1,5 @@
 # iCub mk3 left hand (icub-models: robots/left_hand_mk3/model.urdf, 11 actuated joints).
-# Loaded by physgen_ros.hand.HandModel.from_description("icub_left_hand_mk3"); unknown keys
+# Loaded by physgen_ros.hand.model.HandModel.from_description("icub_left_hand_mk3"); unknown keys
 # are rejected. Lengths in metres, angles in radians.
 name: icub_left_hand_mk3
 urdf: icub:left_hand_mk3          # icub:<robot>, package://..., or a path relative to this file
