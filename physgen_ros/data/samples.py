@@ -82,6 +82,13 @@ def _in_view(intr: Intrinsics, points: np.ndarray) -> bool:
     )
 
 
+def _degenerate(box: tuple[float, float, float, float]) -> bool:
+    """A footprint under a canvas pixel on a side: a flat object (a utensil) seen edge-on,
+    which no canvas can show; such a view is redrawn (session 6: it stopped a 2400-object
+    pretraining set at its 597th object)."""
+    return box[2] - box[0] < 1.0 or box[3] - box[1] < 1.0
+
+
 def _transform(pose: np.ndarray, pts: np.ndarray) -> np.ndarray:
     return pts @ pose[:3, :3].T + pose[:3, 3]
 
@@ -181,6 +188,8 @@ def grasp_samples(
         )
         camera_T_root = camera_T_object @ grasp.object_T_root
         box = footprint_box_px(placement.metric_to_normalized(scene), cfg.canvas)
+        if _degenerate(box):
+            continue
         cond = build_conditioning(
             rendered.rgb, rendered.object_mask, rendered.hand_mask, box, cfg.canvas
         )
@@ -255,6 +264,8 @@ def pretrain_samples(
             resolution=cfg.resolution,
         )
         box = footprint_box_px(placement.metric_to_normalized(cam_pts), cfg.canvas)
+        if _degenerate(box):
+            continue
         cond = build_conditioning(rendered.rgb, rendered.object_mask, None, box, cfg.canvas)
         arrays = {
             "object_sdf": posed_mesh_sdf(volume, camera_T_object, placement).astype(np.float16),
