@@ -12,10 +12,10 @@ Split (the paper tests on YCB objects never seen in training; :class:`SplitConfi
 
 Which instances are held out depends on how many are drawn per family (a permutation of
 ``range(n)``), and datasets of different sizes draw different ``n``: until session 6 a
-60-object training set held 7 of the 8 unseen-instance objects of the 24-object test set. So the training split
-also leaves out every instance that a test split of up to ``PROTECTED_TEST_OBJECTS`` objects
-(:func:`procedural_objects`) can hold, whatever its size; the test splits themselves are
-unchanged, so every test set keeps its objects.
+60-object training set held 7 of the 8 unseen-instance objects of the 24-object test set.
+So the training split also leaves out every instance that a test split of up to
+``PROTECTED_TEST_OBJECTS`` objects (:func:`procedural_objects`) can hold, whatever its
+size; the test splits themselves are unchanged, so every test set keeps its objects.
 
 Everything is fixed by ``SplitConfig.seed``: object seeds come from (seed, family, index)
 through ``shapes.object_seed``, so a split is the same in every process.
