@@ -60,9 +60,8 @@ def decode_sdf(code: np.ndarray) -> np.ndarray:
 
 def decode_array(stored_name: str, value: np.ndarray) -> tuple[str, np.ndarray]:
     """A stored array name and value → the logical name and the array readers expect."""
-    if stored_name.endswith(SDF_CODEC):
-        return stored_name[: -len(SDF_CODEC)], decode_sdf(value)
-    return stored_name, value
+    name = logical_name(stored_name)
+    return name, (decode_sdf(value) if name != stored_name else value)
 
 
 def logical_name(stored_name: str) -> str:

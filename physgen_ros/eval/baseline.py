@@ -22,7 +22,13 @@ from scipy import ndimage
 
 from physgen_ros.geometry.camera import Intrinsics
 from physgen_ros.geometry.grid import GridPlacement
-from physgen_ros.geometry.lifted import LIFTED_CHANNELS, hull_mask, lifted_evidence
+from physgen_ros.geometry.lifted import (
+    LIFTED_CHANNELS,
+    PIXEL_HIDDEN,
+    PIXEL_VISIBLE,
+    lift_pixel_classes,
+    pixel_classes,
+)
 
 
 def occupancy_to_sdf(occupied: np.ndarray) -> np.ndarray:
@@ -83,12 +89,13 @@ def geometric_baseline(
 
     # 1. viewing cone of M_o, extended into the hand-hidden part of its hull (the lifted
     #    evidence the model is conditioned on)
-    lifted = lifted_evidence(mo, mh, intrinsics, placement).reshape(len(LIFTED_CHANNELS), -1)
+    classes = pixel_classes(mo, mh, intrinsics)
+    lifted = lift_pixel_classes(classes, intrinsics, placement).reshape(len(LIFTED_CHANNELS), -1)
     candidate = lifted[0] + lifted[1] > 0
     pts = placement.metric_points().reshape(-1, 3)
 
     # 2. depth prior: as deep as the silhouette is wide, around the anchor depth
-    rows, cols = np.nonzero(mo | (mh & hull_mask(mo)))
+    rows, cols = np.nonzero((classes == PIXEL_VISIBLE) | (classes == PIXEL_HIDDEN))
     width_m = max(cols.max() - cols.min() + 1, rows.max() - rows.min() + 1) / intrinsics.fx * z_c
     candidate &= np.abs(pts[:, 2] - z_c) <= 0.5 * depth_ratio * width_m
 

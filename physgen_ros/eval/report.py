@@ -134,14 +134,11 @@ def render_per_object(per_object: dict) -> str:
            "| method | object | valid | CD ↓ | Voxel-IoU ↑ | F@0.02 ↑ |",
            "| --- | --- | --- | --- | --- | --- |"]
 
-    def fmt(v: Any) -> str:
-        return "–" if v is None else f"{v:.4f}"
-
     for method, objects in per_object.items():
         for name, cell in objects.items():
             out.append(
-                f"| {method} | {name} | {cell['n']}/{cell['n_total']} | {fmt(cell.get('cd'))} "
-                f"| {fmt(cell.get('voxel_iou'))} | {fmt(cell.get('fscore'))} |"
+                f"| {method} | {name} | {cell['n']}/{cell['n_total']} | {_fmt(cell.get('cd'))} "
+                f"| {_fmt(cell.get('voxel_iou'))} | {_fmt(cell.get('fscore'))} |"
             )
     return "\n".join(out) + "\n"
 

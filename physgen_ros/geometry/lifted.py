@@ -75,6 +75,39 @@ def voxel_pixels(intrinsics: Intrinsics, placement: GridPlacement) -> tuple[np.n
     return np.where(inside, rows, 0), np.where(inside, cols, 0), inside
 
 
+PIXEL_FREE, PIXEL_VISIBLE, PIXEL_HIDDEN, PIXEL_HAND = 0, 1, 2, 3
+
+
+def pixel_classes(object_mask: Any, hand_mask: Any | None, intrinsics: Intrinsics) -> np.ndarray:
+    """``(H, W)`` uint8 class of every pixel: :data:`PIXEL_FREE` (neither object nor hand),
+    :data:`PIXEL_VISIBLE` (M_o), :data:`PIXEL_HIDDEN` (hand inside the hull of M_o),
+    :data:`PIXEL_HAND` (hand elsewhere). Masks as in :func:`lifted_evidence`."""
+    mo = np.asarray(object_mask) > 0
+    shape = (intrinsics.height, intrinsics.width)
+    if mo.shape != shape:
+        raise ValueError(f"object mask is {mo.shape[::-1]}, the intrinsics say {shape[::-1]}")
+    mh = np.zeros_like(mo) if hand_mask is None else np.asarray(hand_mask) > 0
+    if mh.shape != shape:
+        raise ValueError(f"hand mask is {mh.shape[::-1]}, the intrinsics say {shape[::-1]}")
+    mh &= ~mo
+    classes = np.full(shape, PIXEL_FREE, np.uint8)
+    classes[mh] = PIXEL_HAND
+    classes[mh & hull_mask(mo)] = PIXEL_HIDDEN
+    classes[mo] = PIXEL_VISIBLE
+    return classes
+
+
+def lift_pixel_classes(
+    classes: np.ndarray, intrinsics: Intrinsics, placement: GridPlacement
+) -> np.ndarray:
+    """:func:`pixel_classes` read at every voxel centre: the ``(4, R, R, R)`` lifted volume."""
+    rows, cols, inside = voxel_pixels(intrinsics, placement)
+    cls = np.where(inside, classes[rows, cols], 255)
+    res = placement.resolution
+    out = np.stack([cls == PIXEL_VISIBLE, cls == PIXEL_HIDDEN, cls == PIXEL_FREE, ~inside])
+    return out.astype(np.float32).reshape(len(LIFTED_CHANNELS), res, res, res)
+
+
 def lifted_evidence(
     object_mask: Any, hand_mask: Any | None, intrinsics: Intrinsics, placement: GridPlacement
 ) -> np.ndarray:
@@ -97,22 +130,5 @@ def lifted_evidence(
     (4, R, R, R) float32
         Channels :data:`LIFTED_CHANNELS`, values in {0, 1}, ``[z, y, x]``.
     """
-    mo = np.asarray(object_mask) > 0
-    shape = (intrinsics.height, intrinsics.width)
-    if mo.shape != shape:
-        raise ValueError(f"object mask is {mo.shape[::-1]}, the intrinsics say {shape[::-1]}")
-    mh = np.zeros_like(mo) if hand_mask is None else np.asarray(hand_mask) > 0
-    if mh.shape != shape:
-        raise ValueError(f"hand mask is {mh.shape[::-1]}, the intrinsics say {shape[::-1]}")
-    mh &= ~mo
-    # pixel classes: 0 free, 1 visible object, 2 hidden by the hand inside the object's hull,
-    # 3 hand elsewhere (no channel)
-    pixel_class = np.zeros(shape, np.uint8)
-    pixel_class[mh] = 3
-    pixel_class[mh & hull_mask(mo)] = 2
-    pixel_class[mo] = 1
-    rows, cols, inside = voxel_pixels(intrinsics, placement)
-    cls = np.where(inside, pixel_class[rows, cols], 255)
-    res = placement.resolution
-    out = np.stack([cls == 1, cls == 2, cls == 0, ~inside]).astype(np.float32)
-    return out.reshape(len(LIFTED_CHANNELS), res, res, res)
+    return lift_pixel_classes(pixel_classes(object_mask, hand_mask, intrinsics), intrinsics,
+                              placement)
