@@ -25,11 +25,11 @@ from __future__ import annotations
 
 from typing import Any
 
-import igl
 import numpy as np
 from scipy.spatial import ConvexHull, QhullError, cKDTree
 from scipy.spatial.distance import pdist
 
+from physgen_ros.eval.closest_point import MeshClosestPoints, MovingClosestPoints
 from physgen_ros.geometry.grid import check_rotation
 from physgen_ros.geometry.sdf import check_mesh, check_points
 
@@ -111,10 +111,13 @@ def icp_to_mesh(
         raise ValueError(f"max_iterations must be ≥ 1, got {max_iterations}")
     extent = float(np.ptp(src, axis=0).max()) or 1.0
     rot, trans, cur = np.eye(3), np.zeros(3), src.copy()
+    # The same closest points as libigl's query (a test), several times faster: the points
+    # move little per iteration and keep their nearby faces (eval/closest_point.py).
+    surface = MovingClosestPoints(MeshClosestPoints(v, f))
     iterations = 0
     while iterations < int(max_iterations):
         iterations += 1
-        _, _, closest = igl.point_mesh_squared_distance(cur, v, f)
+        _, _, closest = surface(cur)
         d_rot, d_trans = kabsch(cur, closest)
         cur = cur @ d_rot.T + d_trans
         rot, trans = d_rot @ rot, d_rot @ trans + d_trans
