@@ -8,7 +8,7 @@
 # Shards generated later are picked up by the next run of this script.
 set -e
 cd "$(dirname "$0")/.."; source .venv/bin/activate
-export OMP_NUM_THREADS=1
+export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1}   # run_10x.sh passes 2 once the data is done
 CFG=config/train_flow_pretrain_lifted.yaml
 physgen train encode --config $CFG > runs/encode_pretrain_lifted.log 2>&1
 trap 'pkill -CONT -f "physgen data generate" || true' EXIT

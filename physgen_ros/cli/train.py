@@ -40,7 +40,10 @@ def _cmd_train(args: argparse.Namespace) -> int:
         cfg = load_flow_config(args.config, args.overrides)
         result = encode_main(cfg) if args.what == "encode" else train_flow(cfg)
     print(json.dumps(result))
-    return 0
+    # A run stopped by a signal saved its state but did not finish: a script that chains
+    # runs must not take it for done (128 + the signal, the shell's convention).
+    stopped = result.get("stopped_by") if isinstance(result, dict) else None
+    return 130 if stopped == "SIGINT" else 143 if stopped else 0
 
 
 def add_train(sub: argparse._SubParsersAction) -> None:

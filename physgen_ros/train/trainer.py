@@ -23,6 +23,9 @@ from __future__ import annotations
 
 import json
 import os
+import signal
+import sys
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -91,6 +94,48 @@ class FitResult:
     train: dict[str, float] = field(default_factory=dict)
     val: dict[str, float] = field(default_factory=dict)
     seconds_per_step: float = float("nan")
+    stopped_by: str | None = None  # "SIGTERM" / "SIGINT": saved at ``step`` and left early
+
+
+class StopOnSignal:
+    """SIGTERM and SIGINT during :func:`fit` finish the step in flight, save, and return.
+
+    A session that ends kills what still runs; a save every 100 steps would lose up to 100
+    steps (10 minutes of one core at 6 s/step) each time. With this the state is saved at the
+    step the signal arrived in (the same state a scheduled save writes there: the resumed run
+    continues as if never stopped). Only on the main thread (signals cannot be caught
+    elsewhere); the previous handlers come back on exit.
+    """
+
+    SIGNALS = (signal.SIGTERM, signal.SIGINT)
+
+    def __init__(self) -> None:
+        self.received: str | None = None
+        self._previous: dict[int, Any] = {}
+
+    def _handle(self, signum: int, frame: Any) -> None:
+        if self.received:  # a second signal: stop now, without saving
+            raise SystemExit(128 + signum)
+        self.received = signal.Signals(signum).name
+
+    def __enter__(self) -> StopOnSignal:
+        if threading.current_thread() is threading.main_thread():
+            for sig in self.SIGNALS:
+                self._previous[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+        self._previous.clear()
+
+
+def _worker_init(worker_id: int) -> None:
+    """Loader workers leave SIGTERM / SIGINT to the main process, which stops after the step
+    in flight and saves (:class:`StopOnSignal`); the workers end with it."""
+    for sig in StopOnSignal.SIGNALS:
+        signal.signal(sig, signal.SIG_IGN)
+    seed_worker(worker_id)
 
 
 def _to_device(batch: Any, device: torch.device) -> Any:
@@ -223,7 +268,7 @@ def fit(
             train_set, cfg.seed, dist_info.rank, dist_info.world_size, start * batch_size
         ),
         num_workers=cfg.data.workers,
-        worker_init_fn=seed_worker,
+        worker_init_fn=_worker_init,
         generator=torch.Generator().manual_seed(step_seed(cfg.seed, dist_info.rank, start)),
         persistent_workers=cfg.data.workers > 0,
     )
@@ -240,64 +285,76 @@ def fit(
         total=steps, initial=start, disable=not dist_info.is_main, desc="train", dynamic_ncols=True
     )
     batches = iter(loader)
-    for step in range(start, steps):
-        t0 = time.perf_counter()
-        batch = _to_device(next(batches), device)
-        lr = lr_at(step, cfg.optim, cfg.schedule)
-        for group in opt.param_groups:
-            group["lr"] = lr
-        s = step_seed(cfg.seed, dist_info.rank, step)
-        torch.manual_seed(s)  # for code that draws from the global RNG (see state.py)
-        loss, terms = step_fn(batch, generator=torch.Generator(device).manual_seed(s))
-        loss_value = float(loss.detach())
-        if not torch.isfinite(loss.detach()):
-            raise FloatingPointError(f"loss is {loss_value} at step {step} (terms {terms})")
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        max_norm = cfg.optim.grad_clip if cfg.optim.grad_clip > 0 else float("inf")
-        grad_norm = float(torch.nn.utils.clip_grad_norm_(params, max_norm))
-        opt.step()
-        ema.update(model, step + 1)
-        step_times.append(time.perf_counter() - t0)
-        for k, v in {"loss": loss_value, **terms, "grad_norm": grad_norm}.items():
-            window[k] = window.get(k, 0.0) + float(v)
-        window_n += 1
-        done = step + 1
-        bar.update(1)
+    stop = StopOnSignal().__enter__()  # left in the finally below
+    stopped_by, done = None, start
+    try:
+        for step in range(start, steps):
+            t0 = time.perf_counter()
+            batch = _to_device(next(batches), device)
+            lr = lr_at(step, cfg.optim, cfg.schedule)
+            for group in opt.param_groups:
+                group["lr"] = lr
+            s = step_seed(cfg.seed, dist_info.rank, step)
+            torch.manual_seed(s)  # for code that draws from the global RNG (see state.py)
+            loss, terms = step_fn(batch, generator=torch.Generator(device).manual_seed(s))
+            loss_value = float(loss.detach())
+            if not torch.isfinite(loss.detach()):
+                raise FloatingPointError(f"loss is {loss_value} at step {step} (terms {terms})")
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            max_norm = cfg.optim.grad_clip if cfg.optim.grad_clip > 0 else float("inf")
+            grad_norm = float(torch.nn.utils.clip_grad_norm_(params, max_norm))
+            opt.step()
+            ema.update(model, step + 1)
+            step_times.append(time.perf_counter() - t0)
+            for k, v in {"loss": loss_value, **terms, "grad_norm": grad_norm}.items():
+                window[k] = window.get(k, 0.0) + float(v)
+            window_n += 1
+            done = step + 1
+            bar.update(1)
 
-        final = done == steps
-        if final or (cfg.schedule.log_every and done % cfg.schedule.log_every == 0):
-            keys = sorted(window)
-            means = all_reduce_mean(
-                torch.tensor([window[k] / window_n for k in keys], dtype=torch.float64), dist_info
-            )
-            last_train = dict(zip(keys, means.tolist(), strict=True))
-            window, window_n = {}, 0
-            if dist_info.is_main:
-                recent = (
-                    step_times[-cfg.schedule.log_every :] if cfg.schedule.log_every else step_times
-                )
-                log.append(
-                    {
-                        "step": done,
-                        "split": "train",
-                        "lr": lr,
-                        **last_train,
-                        "sec_per_step": sum(recent) / len(recent),
-                        "elapsed_s": time.perf_counter() - t_run,
-                        # at the recent pace: what a run spanning sessions needs to plan by
-                        "eta_s": (steps - done) * sum(recent) / len(recent),
-                    }
-                )
-                bar.set_postfix(loss=f"{last_train['loss']:.4g}")
-        if val_objective is not None and (
-            final or (cfg.schedule.val_every and done % cfg.schedule.val_every == 0)
-        ):
-            last_val = evaluate(val_objective, val_set, cfg.data, cfg.seed, dist_info)
-            if dist_info.is_main:
-                log.append({"step": done, "split": "val", **last_val})
-        if final or (cfg.schedule.save_every and done % cfg.schedule.save_every == 0):
-            _save(out, done, model, ema, opt, experiment, last_train, last_val, log, dist_info)
+            final = done == steps
+            if final or (cfg.schedule.log_every and done % cfg.schedule.log_every == 0):
+                keys = sorted(window)
+                mean_window = [window[k] / window_n for k in keys]
+                means = all_reduce_mean(torch.tensor(mean_window, dtype=torch.float64), dist_info)
+                last_train = dict(zip(keys, means.tolist(), strict=True))
+                window, window_n = {}, 0
+                if dist_info.is_main:
+                    every = cfg.schedule.log_every
+                    recent = step_times[-every:] if every else step_times
+                    log.append(
+                        {
+                            "step": done,
+                            "split": "train",
+                            "lr": lr,
+                            **last_train,
+                            "sec_per_step": sum(recent) / len(recent),
+                            "elapsed_s": time.perf_counter() - t_run,
+                            # at the recent pace: what a run spanning sessions needs to plan by
+                            "eta_s": (steps - done) * sum(recent) / len(recent),
+                        }
+                    )
+                    bar.set_postfix(loss=f"{last_train['loss']:.4g}")
+            if val_objective is not None and (
+                final or (cfg.schedule.val_every and done % cfg.schedule.val_every == 0)
+            ):
+                last_val = evaluate(val_objective, val_set, cfg.data, cfg.seed, dist_info)
+                if dist_info.is_main:
+                    log.append({"step": done, "split": "val", **last_val})
+            saving = final or (cfg.schedule.save_every and done % cfg.schedule.save_every == 0)
+            if _stop_requested(stop, dist_info):
+                stopped_by = stop.received or "signal on another rank"
+                saving = True
+            if saving:
+                _save(out, done, model, ema, opt, experiment, last_train, last_val, log, dist_info)
+            if stopped_by:
+                if dist_info.is_main:
+                    print(f"{stopped_by}: saved {out / STATE_FILE} at step {done}; the same "
+                          "command resumes", file=sys.stderr)
+                break
+    finally:
+        stop.__exit__()
     bar.close()
 
     # 5. Nothing left to do (resumed at or past the end): make sure the export exists.
@@ -308,12 +365,21 @@ def fit(
     return FitResult(
         model=model,
         ema_model=ema.model,
-        step=max(start, steps),
+        step=done if stopped_by else max(start, steps),
         checkpoint=out / MODEL_DIR,
         train=last_train,
         val=last_val,
         seconds_per_step=sum(timed) / len(timed) if timed else float("nan"),
+        stopped_by=stopped_by,
     )
+
+
+def _stop_requested(stop: StopOnSignal, dist_info: DistInfo) -> bool:
+    """Whether any rank got a stop signal (all ranks then save and leave at the same step)."""
+    flag = torch.tensor([1.0 if stop.received else 0.0], dtype=torch.float64)
+    if dist_info.distributed:
+        flag = all_reduce_mean(flag, dist_info)
+    return bool(flag.item() > 0.0)
 
 
 def _save(
@@ -372,6 +438,7 @@ def run_main(
         "val": result.val,
         key: result.val.get(term),
         "seconds_per_step": result.seconds_per_step,
+        "stopped_by": result.stopped_by,
         "world_size": dist_info.world_size,
         **info,
     }

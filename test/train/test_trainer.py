@@ -1,6 +1,8 @@
 """The generic trainer through the VAE: overfitting, outputs, exact resume after a kill."""
 
 import json
+import os
+import signal
 
 import pytest
 import torch
@@ -124,3 +126,42 @@ def test_loader_workers_do_not_change_the_result(make_cfg, tmp_path):
     _fit(make_cfg("schedule.steps=3", out=tmp_path / "w0"))
     _fit(make_cfg("schedule.steps=3", "data.workers=1", out=tmp_path / "w1"))
     _assert_same(_final_weights(tmp_path / "w0"), _final_weights(tmp_path / "w1"))
+
+
+class _SignalsAfter(Dataset):
+    """Sends SIGTERM to the training process on the (n+1)-th item read: a session ending
+    (from a loader worker too: it signals its parent, the trainer)."""
+
+    def __init__(self, inner, n, main_pid):
+        self.inner, self.n, self.reads, self.main_pid = inner, n, 0, main_pid
+
+    def __len__(self):
+        return len(self.inner)
+
+    def __getitem__(self, i):
+        self.reads += 1
+        if self.reads == self.n + 1:
+            os.kill(self.main_pid, signal.SIGTERM)
+        return self.inner[i]
+
+
+@pytest.mark.parametrize("workers", [0, 1])
+def test_sigterm_saves_the_step_in_flight_and_the_rerun_continues_exactly(
+    make_cfg, tmp_path, workers
+):
+    _fit(make_cfg("schedule.steps=6", out=tmp_path / "a"))
+    reference = _final_weights(tmp_path / "a")
+    # Saving only at the end; SIGTERM arrives while step 3's batch is read (or prefetched).
+    cfg = make_cfg("schedule.steps=6", "schedule.save_every=0", f"data.workers={workers}",
+                   out=tmp_path / "b")
+    data = SDFExamples(cfg.data.train, cfg.sdf_keys, 16)
+    previous = signal.getsignal(signal.SIGTERM)
+    result = _fit(cfg, _SignalsAfter(data, 2 * cfg.data.batch_size, os.getpid()))
+    assert result.stopped_by == "SIGTERM"
+    # in the main process: the step whose batch was being read; a worker reads ahead
+    assert result.step == 3 if workers == 0 else 1 <= result.step < 6
+    assert load_train_state(tmp_path / "b" / "train_state.pt")["step"] == result.step
+    assert signal.getsignal(signal.SIGTERM) is previous  # the handler is put back
+    _fit(cfg)  # the same command resumes and finishes
+    _assert_same(_final_weights(tmp_path / "b"), reference)
+    assert [r["step"] for r in _rows(tmp_path / "b")] == [1, 2, 3, 4, 5, 6]
