@@ -81,15 +81,24 @@ def shard_is_complete(root: str | Path, shard: int) -> bool:
     return npz.is_file() and meta.is_file()
 
 
+# Deflate level of the shards. Session 7, one 48-sample compact grasp shard: level 6 (zlib's
+# default, used before) 5.8 s and 19.3 MB, level 1 1.95 s and 22.3 MB, i.e. ~10 % of a grasp
+# object's generation time for 15 % more disk. Readers do not care; equal arrays still give
+# equal bytes.
+DEFLATE_LEVEL = 1
+
+
 def _write_npz(path: Path, arrays: Mapping[str, np.ndarray]) -> None:
     """``np.savez_compressed`` with fixed zip timestamps, so equal arrays give equal bytes."""
-    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+    with zipfile.ZipFile(
+        path, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=DEFLATE_LEVEL
+    ) as zf:
         for name, arr in arrays.items():
             info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
             info.compress_type = zipfile.ZIP_DEFLATED
             buf = io.BytesIO()
             np.lib.format.write_array(buf, np.ascontiguousarray(arr), allow_pickle=False)
-            zf.writestr(info, buf.getvalue())
+            zf.writestr(info, buf.getvalue(), compresslevel=DEFLATE_LEVEL)
 
 
 def write_shard(
