@@ -14,6 +14,10 @@ G="physgen data generate --kind grasp --out datasets/grasp_train_s6 --objects 60
 if [ "$1" = seq ]; then
   $P --shard 0/2
   $P --shard 1/2
+  # the latents of the last pretraining shards, on this core: the trainer's restart on the
+  # complete set (run_10x.sh) then has nothing left to encode (resumable, skips done shards)
+  physgen train encode --config config/train_flow_pretrain_lifted.yaml \
+    >> runs/encode_pretrain_lifted.log 2>&1
   physgen data generate --kind grasp --split test --out datasets/grasp_val --objects 12 \
     --grasps-per-object 2 --views 4 --seed 1 --workers 1 --compact
   $G --shard 0/2

@@ -5,8 +5,9 @@
 # 1. the data on one core (gen_10x_data.sh seq, nice 8): the pretraining set, grasp_val, the
 #    grasp set;
 # 2. pretraining on the other core (train_lifted_pretrain.sh, nice 5). The trainer sees the
-#    shards that existed when it started, so once the pretraining set is complete it is
-#    stopped (SIGTERM: it saves the step in flight) and started again on all of it;
+#    shards that existed when it started, so once the pretraining set is complete and
+#    encoded (the generator encodes the last shards) it is stopped (SIGTERM: it saves the
+#    step in flight) and started again on all of it;
 # 3. once the grasp set is complete and pretraining has finished: the grasp latents, then
 #    finetuning (config/train_flow_finetune_lifted.yaml, resumes from its out folder);
 # 4. the Stage A folder runs/stage_a_lifted (not yet the shipped one: that follows the
@@ -20,6 +21,11 @@ FINE=config/train_flow_finetune_lifted.yaml
 PRETRAIN_OBJECTS=2400
 
 pretrain_shards() { ls datasets/pretrain_train_s6/shard_*.json 2>/dev/null | wc -l; }
+pretrain_latents() { ls datasets/pretrain_train_s6.latents/shard_*.json 2>/dev/null | wc -l; }
+# complete: every pretraining shard made and encoded (the generator encodes the last ones)
+pretrain_ready() {
+  [ "$(pretrain_shards)" -ge $PRETRAIN_OBJECTS ] && [ "$(pretrain_latents)" -ge $PRETRAIN_OBJECTS ]
+}
 log() { echo "[run_10x $(date +%H:%M:%S)] $*"; }
 
 nice -n 8 scripts/gen_10x_data.sh seq >> runs/gen_seq.log 2>&1 &
@@ -30,7 +36,7 @@ log "data generator pid $GEN; pretraining shards: $(pretrain_shards)"
 #    generator has finished (both cores are then the trainer's)
 while :; do
   complete=0; threads=1
-  [ "$(pretrain_shards)" -ge $PRETRAIN_OBJECTS ] && complete=1
+  pretrain_ready && complete=1
   kill -0 $GEN 2>/dev/null || threads=2
   OMP_NUM_THREADS=$threads nice -n 5 scripts/train_lifted_pretrain.sh >> runs/train_sh.log 2>&1 &
   TRAIN=$!
@@ -40,7 +46,7 @@ while :; do
     sleep 60
     [ $restarting = 1 ] && continue
     why=""
-    [ $complete = 0 ] && [ "$(pretrain_shards)" -ge $PRETRAIN_OBJECTS ] && why="the set is complete"
+    [ $complete = 0 ] && pretrain_ready && why="the set is complete"
     [ $threads = 1 ] && ! kill -0 $GEN 2>/dev/null && why="the generator has finished"
     if [ -n "$why" ]; then
       log "$why: restarting the trainer (it saves on SIGTERM)"

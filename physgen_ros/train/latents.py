@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -294,7 +295,10 @@ def encode_latents(
         )
         encoded += 1
     stats = latent_stats(out)
-    (out / STATS_FILE).write_text(json.dumps(stats, indent=2))
+    # atomically: a trainer starting while another encoder finishes must not read half a file
+    tmp = out / f"{STATS_FILE}.{os.getpid()}.tmp"
+    tmp.write_text(json.dumps(stats, indent=2))
+    os.replace(tmp, out / STATS_FILE)
     return {
         "out": str(out),
         "samples": samples,
