@@ -1,4 +1,4 @@
-"""``physgen train vae | encode | flow | ship | vae-iou``: training, and shipping a Stage A folder.
+"""``physgen train vae | encode | flow | flow-val | ship | vae-iou``: training and shipping.
 """
 
 from __future__ import annotations
@@ -38,6 +38,13 @@ def _cmd_train(args: argparse.Namespace) -> int:
         from physgen_ros.train.flow_config import load_flow_config
 
         cfg = load_flow_config(args.config, args.overrides)
+        if args.what == "flow-val":
+            from physgen_ros.train.flow import validate_checkpoint
+
+            if not args.flow:
+                raise ValueError("physgen train flow-val needs --flow (a flow checkpoint folder)")
+            validate_checkpoint(cfg, args.flow)
+            return 0
         result = encode_main(cfg) if args.what == "encode" else train_flow(cfg)
     print(json.dumps(result))
     # A run stopped by a signal saved its state but did not finish: a script that chains
@@ -51,14 +58,15 @@ def add_train(sub: argparse._SubParsersAction) -> None:
     train = sub.add_parser("train", help="train a model (resumes from its out folder)")
     train.add_argument(
         "what",
-        choices=("vae", "encode", "flow", "ship", "vae-iou"),
-        help="vae; encode (pre-encode a flow config's datasets to latents); flow; ship "
-        "(assemble a Stage A folder from a VAE and a flow checkpoint); vae-iou (a VAE "
-        "checkpoint's occupancy IoU on --set FOLDER:KEY sets)",
+        choices=("vae", "encode", "flow", "flow-val", "ship", "vae-iou"),
+        help="vae; encode (pre-encode a flow config's datasets to latents); flow; flow-val "
+        "(a --flow checkpoint's held-out terms on the config's validation set, as the run "
+        "logs them); ship (assemble a Stage A folder from a VAE and a flow checkpoint); "
+        "vae-iou (a VAE checkpoint's occupancy IoU on --set FOLDER:KEY sets)",
     )
     train.add_argument("--config", help="experiment YAML/JSON (config/train_*)")
     train.add_argument("--vae", help="ship, vae-iou: the Structure-VAE checkpoint folder")
-    train.add_argument("--flow", help="ship: the flow checkpoint folder")
+    train.add_argument("--flow", help="ship, flow-val: the flow checkpoint folder")
     train.add_argument(
         "--out", help="ship: the Stage A folder to write; vae-iou: the JSON report to write"
     )

@@ -66,7 +66,7 @@ from physgen_ros.train.flow_config import FlowLossConfig, FlowTrainConfig, load_
 from physgen_ros.train.flow_data import FlowExamples
 from physgen_ros.train.latents import encode_latents, vae_fingerprint
 from physgen_ros.train.state import load_train_state, seed_everything
-from physgen_ros.train.trainer import STATE_FILE, FitResult, fit, run_main
+from physgen_ros.train.trainer import STATE_FILE, FitResult, evaluate, fit, run_main
 
 # ---------------------------------------------------------------------------- objective
 
@@ -259,6 +259,29 @@ def main(cfg: FlowTrainConfig) -> dict:
     the mean step time.
     """
     return run_main(cfg, train_flow, ("val_loss", "loss"))
+
+
+def validate_checkpoint(cfg: FlowTrainConfig, flow: str | Path) -> dict:
+    """The held-out terms of the flow checkpoint ``flow`` on ``cfg``'s validation set: the
+    figure a run logs as ``split: val``, for any checkpoint (e.g. the shipped model against a
+    run's EMA), same examples, same noise draws. The checkpoint must fit ``cfg.vae``'s
+    latents; a checkpoint without the lifted stream is given none."""
+    if not cfg.data.val:
+        raise ValueError("data.val: this config has no validation set")
+    device = resolve_device(cfg.device)
+    vae, vae_id = load_vae(cfg.vae, device)
+    model, _ = load_checkpoint(flow, expected_kind="flow_transformer")
+    val_set = FlowExamples(
+        cfg.data.val, cfg.data.val_latents, vae_id, cfg.stage, vae.cfg.resolution,
+        model.cfg.image.canvas, cfg.physics and cfg.loss.hand_sdf == "stored",
+        cfg.pretrain_masks, model.cfg.lifted,
+    )
+    objective = FlowObjective(model.to(device), vae, cfg.loss, cfg.physics, 0, cfg.precision)
+    terms = evaluate(objective, val_set, cfg.data, cfg.seed, DistInfo(device=device))
+    summary = {"flow": str(flow), "lifted": model.cfg.lifted, "val": terms,
+               "val_examples": min(cfg.data.val_examples, len(val_set))}
+    print(json.dumps(summary, indent=2))
+    return summary
 
 
 def encode_main(cfg: FlowTrainConfig) -> dict:

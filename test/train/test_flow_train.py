@@ -13,7 +13,13 @@ from physgen_ros.geometry.lifted import lifted_evidence
 from physgen_ros.models.checkpoint import load_checkpoint, save_checkpoint
 from physgen_ros.models.vae import StructureVAE, VAEConfig
 from physgen_ros.train.config import load_config
-from physgen_ros.train.flow import FlowObjective, build_flow_model, main, ni_weight
+from physgen_ros.train.flow import (
+    FlowObjective,
+    build_flow_model,
+    main,
+    ni_weight,
+    validate_checkpoint,
+)
 from physgen_ros.train.flow_config import FlowTrainConfig
 from physgen_ros.train.flow_data import FlowExamples
 from physgen_ros.train.latents import (
@@ -387,3 +393,17 @@ def test_the_lifted_stream_trains_in_both_stages(world, tmp_path):
         load_checkpoint(world["vae"])[0],
     )
     assert warm.lifted_encoder.proj.weight.abs().sum() == 0
+
+
+def test_flow_val_scores_a_checkpoint_as_the_run_logged_it(world, tmp_path):
+    # `physgen train flow-val`: the exported EMA model, scored again, gives the run's last
+    # validation row exactly (same examples, same noise draws, physics terms included).
+    cfg = _cfg(world, tmp_path, "finetune", "model.lifted=true")
+    run = main(cfg)
+    again = validate_checkpoint(cfg, run["checkpoint"])
+    assert again["lifted"] and again["val_examples"] == 2
+    assert again["val"] == pytest.approx(run["val"], rel=1e-6, abs=1e-9)
+    assert {"fm", "ni", "contact"} <= set(again["val"])
+    with pytest.raises(ValueError, match="no validation set"):
+        no_val = _cfg(world, tmp_path, "finetune", "data.val=[]", "data.val_latents=[]")
+        validate_checkpoint(no_val, run["checkpoint"])
