@@ -31,6 +31,15 @@ x̂0 = (1 − σ_min) x_k − s(t_k) v. Choices where the paper is vague (stated
   Energies, θ and the Euler update stay float32.
 - Hand-pose refinement (beyond the paper, ``physgen_ros.inference.hand_refine``): a bounded rigid
   offset of the hand optimised on the same decoded estimates; the targets follow it.
+- Solver (beyond the paper, for issue 15's cost study): ``solver = "euler"`` is the paper's and
+  TRELLIS's; ``"heun"`` is Heun's second-order method (Karras et al. 2022, Alg. 1 without
+  churn): the velocity at the Euler proposal x' = x − Δt (v + θ), at t_{k+1}, is averaged with
+  v, two transformer calls a step (one for the last step, which ends at t = 0). θ is the
+  one computed at t_k and added to both velocities; the guidance schedule counts steps as
+  before. Heun with N steps costs 2N − 1 transformer calls. On the exact velocity of a
+  two-point distribution (test_sampler.py) Heun 8 / 13 beats Euler 15 / 25 at equal calls,
+  but Heun 4 loses to Euler 8: its last step, a plain Euler step to t = 0 (the velocity at
+  t = 0 is stiff), spans [0.5, 0] on the warped 4-step grid. Unchanged default: Euler.
 """
 
 from __future__ import annotations
@@ -51,6 +60,8 @@ from physgen_ros.models.flow import (
 from physgen_ros.models.flow_matching import SIGMA_MIN, estimate_x0
 from physgen_ros.models.precision import autocast, check_precision, resolve_precision
 from physgen_ros.models.vae import StructureVAE
+
+SOLVERS = ("euler", "heun")
 
 
 @dataclass(frozen=True)
@@ -90,10 +101,13 @@ class SamplerConfig:
     guidance: GuidanceConfig = field(default_factory=GuidanceConfig)
     refine: HandRefineConfig = field(default_factory=HandRefineConfig)
     precision: str = "auto"
+    solver: str = "euler"  # "heun": second order, two transformer calls a step (docstring)
 
     def __post_init__(self) -> None:
         if self.steps < 1:
             raise ValueError(f"steps must be ≥ 1, got {self.steps}")
+        if self.solver not in SOLVERS:
+            raise ValueError(f"solver must be one of {SOLVERS}, got {self.solver!r}")
         if self.time_shift <= 0:
             raise ValueError(f"time_shift must be > 0, got {self.time_shift}")
         check_precision(self.precision)
@@ -236,7 +250,7 @@ def sample(
             w = cfg.cfg_strength if lo <= t <= hi else 0.0
             with autocast(amp, x.device):
                 v = guided_velocity(flow, x, t, cond_k, uncond_k, w)
-            v = v.float()
+            v = v_base = v.float()
             if guided and step >= g_cfg.start_step:
                 if g is None or (step - g_cfg.start_step) % g_cfg.interval == 0:
                     x0 = estimate_x0(x, v, t)
@@ -270,6 +284,13 @@ def sample(
                     }
                 )
                 v = v + theta
+            if cfg.solver == "heun" and t_next > 0.0:
+                w_next = cfg.cfg_strength if lo <= t_next <= hi else 0.0
+                x_euler = x - (t - t_next) * v
+                with autocast(amp, x.device):
+                    v_next = guided_velocity(flow, x_euler, t_next, cond_k, uncond_k, w_next)
+                added = v - v_base  # θ where it was added this step, else 0
+                v = 0.5 * (v + v_next.float() + added)  # ((v + θ) + (v' + θ)) / 2
             x = x - (t - t_next) * v
         with autocast(amp, x.device):
             sdf = vae.decode(x)

@@ -113,3 +113,47 @@ def test_energy_closed_form_and_errors(models):
         sample(flow, vae, cond, SamplerConfig(steps=2), [], targets)
     with pytest.raises(ValueError, match="steps must be ≥ 1"):
         SamplerConfig(steps=0)
+
+
+class TwoPointFlow:
+    """The exact flow-matching velocity of data at ``+a`` or ``-a`` (equal weights): its
+    ODE paths bend while the posterior over the two points is undecided, so solvers differ."""
+
+    def __init__(self, a, cfg):
+        self.a, self.cfg = a, cfg
+
+    def velocity(self, x_t, t, cond):
+        t = torch.as_tensor(t, dtype=x_t.dtype).reshape(-1, 1, 1, 1, 1)
+        sigma = 1e-5 + (1 - 1e-5) * t
+        logits = [-((x_t - (1 - t) * c) ** 2).flatten(1).sum(1) / (2 * sigma.flatten() ** 2)
+                  for c in (self.a, -self.a)]
+        w = torch.softmax(torch.stack(logits), dim=0).reshape(2, -1, 1, 1, 1, 1)
+        return sum(w[i] * ((1 - 1e-5) * (x_t - (1 - t) * c) / sigma - c)
+                   for i, c in enumerate((self.a, -self.a)))
+
+
+def test_heun_is_closer_to_the_exact_path_than_euler_at_the_same_cost(models):
+    flow, vae, cond, _ = models
+    # two points 3 apart along one latent coordinate: the noise along it decides late
+    a = torch.zeros((1, flow.cfg.latent_channels) + (flow.cfg.latent_resolution,) * 3)
+    a[0, 0, 0, 0, 0] = 1.5
+    exact_flow = TwoPointFlow(a, flow.cfg)
+
+    def run(steps, solver):
+        cfg = SamplerConfig(steps=steps, cfg_strength=0.0, solver=solver,
+                            guidance=GuidanceConfig(enabled=False))
+        return sample(exact_flow, vae, cond, cfg, [0, 1], None).latents
+
+    reference = run(2000, "euler")
+
+    def error(steps, solver):
+        return float((run(steps, solver) - reference).abs().max())
+
+    # equal transformer calls: Heun 8 steps = 15 calls, Heun 13 = 25 (the shipped Euler's)
+    assert error(8, "heun") < 0.5 * error(15, "euler")
+    assert error(13, "heun") < 0.5 * error(25, "euler")
+    # its last step is a plain Euler step to t = 0: on a coarse grid that step dominates
+    # (measured: Heun 4 is worse than Euler 8 here), so fewer steps need the study
+    assert error(200, "heun") < 1e-4
+    with pytest.raises(ValueError, match="solver"):
+        SamplerConfig(solver="rk4")
