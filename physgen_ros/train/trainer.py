@@ -23,9 +23,7 @@ from __future__ import annotations
 
 import json
 import os
-import signal
 import sys
-import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -58,9 +56,9 @@ from physgen_ros.train.state import (
     lr_at,
     restore_rng,
     save_train_state,
-    seed_worker,
     step_seed,
 )
+from physgen_ros.train.stop import StopOnSignal, stop_requested, worker_init
 
 STATE_FILE = "train_state.pt"
 MODEL_DIR = "model"
@@ -95,47 +93,6 @@ class FitResult:
     val: dict[str, float] = field(default_factory=dict)
     seconds_per_step: float = float("nan")
     stopped_by: str | None = None  # "SIGTERM" / "SIGINT": saved at ``step`` and left early
-
-
-class StopOnSignal:
-    """SIGTERM and SIGINT during :func:`fit` finish the step in flight, save, and return.
-
-    A session that ends kills what still runs; a save every 100 steps would lose up to 100
-    steps (10 minutes of one core at 6 s/step) each time. With this the state is saved at the
-    step the signal arrived in (the same state a scheduled save writes there: the resumed run
-    continues as if never stopped). Only on the main thread (signals cannot be caught
-    elsewhere); the previous handlers come back on exit.
-    """
-
-    SIGNALS = (signal.SIGTERM, signal.SIGINT)
-
-    def __init__(self) -> None:
-        self.received: str | None = None
-        self._previous: dict[int, Any] = {}
-
-    def _handle(self, signum: int, frame: Any) -> None:
-        if self.received:  # a second signal: stop now, without saving
-            raise SystemExit(128 + signum)
-        self.received = signal.Signals(signum).name
-
-    def __enter__(self) -> StopOnSignal:
-        if threading.current_thread() is threading.main_thread():
-            for sig in self.SIGNALS:
-                self._previous[sig] = signal.signal(sig, self._handle)
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        for sig, handler in self._previous.items():
-            signal.signal(sig, handler)
-        self._previous.clear()
-
-
-def _worker_init(worker_id: int) -> None:
-    """Loader workers leave SIGTERM / SIGINT to the main process, which stops after the step
-    in flight and saves (:class:`StopOnSignal`); the workers end with it."""
-    for sig in StopOnSignal.SIGNALS:
-        signal.signal(sig, signal.SIG_IGN)
-    seed_worker(worker_id)
 
 
 def _to_device(batch: Any, device: torch.device) -> Any:
@@ -268,7 +225,7 @@ def fit(
             train_set, cfg.seed, dist_info.rank, dist_info.world_size, start * batch_size
         ),
         num_workers=cfg.data.workers,
-        worker_init_fn=_worker_init,
+        worker_init_fn=worker_init,
         generator=torch.Generator().manual_seed(step_seed(cfg.seed, dist_info.rank, start)),
         persistent_workers=cfg.data.workers > 0,
     )
@@ -343,7 +300,7 @@ def fit(
                 if dist_info.is_main:
                     log.append({"step": done, "split": "val", **last_val})
             saving = final or (cfg.schedule.save_every and done % cfg.schedule.save_every == 0)
-            if _stop_requested(stop, dist_info):
+            if stop_requested(stop, dist_info):
                 stopped_by = stop.received or "signal on another rank"
                 saving = True
             if saving:
@@ -373,13 +330,6 @@ def fit(
         stopped_by=stopped_by,
     )
 
-
-def _stop_requested(stop: StopOnSignal, dist_info: DistInfo) -> bool:
-    """Whether any rank got a stop signal (all ranks then save and leave at the same step)."""
-    flag = torch.tensor([1.0 if stop.received else 0.0], dtype=torch.float64)
-    if dist_info.distributed:
-        flag = all_reduce_mean(flag, dist_info)
-    return bool(flag.item() > 0.0)
 
 
 def _save(

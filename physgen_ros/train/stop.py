@@ -1,0 +1,66 @@
+"""Stopping a training run on SIGTERM / SIGINT without losing the step in flight.
+
+:func:`~physgen_ros.train.trainer.fit` enters :class:`StopOnSignal` around its loop, checks
+:func:`stop_requested` after each step, and on a stop saves the state at that step and
+returns; loader workers (:func:`worker_init`) leave the signals to the trainer.
+"""
+
+from __future__ import annotations
+
+import signal
+import threading
+from typing import Any
+
+import torch
+
+from physgen_ros.train.distributed import DistInfo, all_reduce_mean
+from physgen_ros.train.state import seed_worker
+
+
+class StopOnSignal:
+    """SIGTERM and SIGINT during ``trainer.fit`` finish the step in flight, save, and return.
+
+    A session that ends kills what still runs; a save every 100 steps would lose up to 100
+    steps (10 minutes of one core at 6 s/step) each time. With this the state is saved at the
+    step the signal arrived in (the same state a scheduled save writes there: the resumed run
+    continues as if never stopped). Only on the main thread (signals cannot be caught
+    elsewhere); the previous handlers come back on exit.
+    """
+
+    SIGNALS = (signal.SIGTERM, signal.SIGINT)
+
+    def __init__(self) -> None:
+        self.received: str | None = None
+        self._previous: dict[int, Any] = {}
+
+    def _handle(self, signum: int, frame: Any) -> None:
+        if self.received:  # a second signal: stop now, without saving
+            raise SystemExit(128 + signum)
+        self.received = signal.Signals(signum).name
+
+    def __enter__(self) -> StopOnSignal:
+        if threading.current_thread() is threading.main_thread():
+            for sig in self.SIGNALS:
+                self._previous[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+        self._previous.clear()
+
+
+def worker_init(worker_id: int) -> None:
+    """Loader workers leave SIGTERM / SIGINT to the main process, which stops after the step
+    in flight and saves (:class:`StopOnSignal`); the workers end with it."""
+    for sig in StopOnSignal.SIGNALS:
+        signal.signal(sig, signal.SIG_IGN)
+    seed_worker(worker_id)
+
+
+def stop_requested(stop: StopOnSignal, dist_info: DistInfo) -> bool:
+    """Whether any rank got a stop signal (all ranks then save and leave at the same step)."""
+    flag = torch.tensor([1.0 if stop.received else 0.0], dtype=torch.float64)
+    if dist_info.distributed:
+        flag = all_reduce_mean(flag, dist_info)
+    return bool(flag.item() > 0.0)
