@@ -22,6 +22,7 @@ over ranks), every rank reads its own part of each epoch, and only rank 0 writes
 from __future__ import annotations
 
 import json
+import math
 import os
 import sys
 import time
@@ -61,6 +62,8 @@ from physgen_ros.train.state import (
 from physgen_ros.train.stop import StopOnSignal, stop_requested, worker_init
 
 STATE_FILE = "train_state.pt"
+# Consecutive steps with a non-finite loss or gradient that are skipped before the run stops.
+MAX_BAD_STEPS = 20
 MODEL_DIR = "model"
 LOG_FILE = "log.jsonl"
 CURVES_FILE = "loss.png"
@@ -93,6 +96,14 @@ class FitResult:
     val: dict[str, float] = field(default_factory=dict)
     seconds_per_step: float = float("nan")
     stopped_by: str | None = None  # "SIGTERM" / "SIGINT": saved at ``step`` and left early
+
+
+def _any_rank(flag: bool, dist_info: DistInfo) -> bool:
+    """Whether ``flag`` holds on any rank (on one process: ``flag``)."""
+    if not dist_info.distributed:
+        return flag
+    t = torch.tensor([1.0 if flag else 0.0], dtype=torch.float64)
+    return bool(all_reduce_mean(t, dist_info).item() > 0.0)
 
 
 def _to_device(batch: Any, device: torch.device) -> Any:
@@ -235,7 +246,7 @@ def fit(
     last_train: dict[str, float] = {}
     last_val: dict[str, float] = {}
     window: dict[str, float] = {}
-    window_n = 0
+    window_n = window_skipped = bad_run = 0
     step_times: list[float] = []
     t_run = time.perf_counter()
     bar = tqdm(
@@ -255,18 +266,38 @@ def fit(
             torch.manual_seed(s)  # for code that draws from the global RNG (see state.py)
             loss, terms = step_fn(batch, generator=torch.Generator(device).manual_seed(s))
             loss_value = float(loss.detach())
-            if not torch.isfinite(loss.detach()):
-                raise FloatingPointError(f"loss is {loss_value} at step {step} (terms {terms})")
+            # A non-finite loss or gradient skips the update (weights, optimiser and EMA stay
+            # as they were; the step counts, so data and seeds stay in step): an unattended run
+            # spanning sessions survives a rare bad batch instead of dying on it, or of
+            # stepping on NaN gradients. Decided on every rank alike (DDP).
+            bad = _any_rank(not math.isfinite(loss_value), dist_info)
+            grad_norm = float("nan")
             opt.zero_grad(set_to_none=True)
-            loss.backward()
-            max_norm = cfg.optim.grad_clip if cfg.optim.grad_clip > 0 else float("inf")
-            grad_norm = float(torch.nn.utils.clip_grad_norm_(params, max_norm))
-            opt.step()
-            ema.update(model, step + 1)
+            if not bad:
+                loss.backward()
+                max_norm = cfg.optim.grad_clip if cfg.optim.grad_clip > 0 else float("inf")
+                grad_norm = float(torch.nn.utils.clip_grad_norm_(params, max_norm))
+                bad = not math.isfinite(grad_norm)  # the same on every rank: reduced gradients
+            if bad:
+                opt.zero_grad(set_to_none=True)
+                bad_run += 1
+                window_skipped += 1
+                if dist_info.is_main:
+                    print(f"step {step}: loss {loss_value}, gradient norm {grad_norm}: update "
+                          f"skipped ({bad_run} in a row)", file=sys.stderr)
+                if bad_run > MAX_BAD_STEPS:
+                    raise FloatingPointError(
+                        f"{bad_run} steps in a row with a non-finite loss or gradient, up to "
+                        f"step {step} (last loss {loss_value}, terms {terms})"
+                    )
+            else:
+                bad_run = 0
+                opt.step()
+                ema.update(model, step + 1)
+                for k, v in {"loss": loss_value, **terms, "grad_norm": grad_norm}.items():
+                    window[k] = window.get(k, 0.0) + float(v)
+                window_n += 1
             step_times.append(time.perf_counter() - t0)
-            for k, v in {"loss": loss_value, **terms, "grad_norm": grad_norm}.items():
-                window[k] = window.get(k, 0.0) + float(v)
-            window_n += 1
             done = step + 1
             bar.update(1)
 
@@ -276,7 +307,9 @@ def fit(
                 mean_window = [window[k] / window_n for k in keys]
                 means = all_reduce_mean(torch.tensor(mean_window, dtype=torch.float64), dist_info)
                 last_train = dict(zip(keys, means.tolist(), strict=True))
-                window, window_n = {}, 0
+                if window_skipped:
+                    last_train["skipped_steps"] = float(window_skipped)
+                window, window_n, window_skipped = {}, 0, 0
                 if dist_info.is_main:
                     every = cfg.schedule.log_every
                     recent = step_times[-every:] if every else step_times
@@ -292,7 +325,8 @@ def fit(
                             "eta_s": (steps - done) * sum(recent) / len(recent),
                         }
                     )
-                    bar.set_postfix(loss=f"{last_train['loss']:.4g}")
+                    if "loss" in last_train:
+                        bar.set_postfix(loss=f"{last_train['loss']:.4g}")
             if val_objective is not None and (
                 final or (cfg.schedule.val_every and done % cfg.schedule.val_every == 0)
             ):

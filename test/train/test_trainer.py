@@ -165,3 +165,49 @@ def test_sigterm_saves_the_step_in_flight_and_the_rerun_continues_exactly(
     _fit(cfg)  # the same command resumes and finishes
     _assert_same(_final_weights(tmp_path / "b"), reference)
     assert [r["step"] for r in _rows(tmp_path / "b")] == [1, 2, 3, 4, 5, 6]
+
+
+class _BadAt(torch.nn.Module):
+    """The VAE objective, with a non-finite loss (``"loss"``) or a finite loss whose gradient
+    is NaN (``"grad"``) on the given 0-based calls."""
+
+    def __init__(self, inner, calls, kind):
+        super().__init__()
+        self.inner, self.calls, self.kind, self.n = inner, set(calls), kind, 0
+
+    def forward(self, batch, generator=None):
+        loss, terms = self.inner(batch, generator=generator)
+        bad, self.n = self.n in self.calls, self.n + 1
+        if bad and self.kind == "loss":
+            loss = loss * float("nan")
+        elif bad:  # sqrt(u²) at u = 0: value 0, gradient 0/0
+            x = next(self.inner.parameters()).sum()
+            loss = loss + torch.sqrt((x - x.detach()) ** 2)
+        return loss, terms
+
+
+def _fit_bad(cfg, calls, kind):
+    seed_everything(cfg.seed)
+    model = StructureVAE(cfg.model.build())
+    data = SDFExamples(cfg.data.train, cfg.sdf_keys, 16)
+    return fit(cfg, model, lambda m: _BadAt(VAEObjective(m, cfg.loss), calls, kind), data, None,
+               DistInfo())
+
+
+@pytest.mark.parametrize("kind", ["loss", "grad"])
+def test_a_non_finite_step_is_skipped_and_the_run_goes_on(make_cfg, tmp_path, kind):
+    # Steps 1 and 2 as usual, step 3 bad: its update is skipped, so the weights, the EMA and
+    # the optimiser end as after two steps.
+    _fit(make_cfg("schedule.steps=2", out=tmp_path / "two"))
+    result = _fit_bad(make_cfg("schedule.steps=3", out=tmp_path / "bad"), {2}, kind)
+    assert result.step == 3
+    _assert_same(_final_weights(tmp_path / "bad")[:2], _final_weights(tmp_path / "two")[:2])
+    rows = _rows(tmp_path / "bad")
+    assert rows[-1]["step"] == 3 and rows[-1]["skipped_steps"] == 1 and "loss" not in rows[-1]
+    assert all(torch.isfinite(v).all() for v in _final_weights(tmp_path / "bad")[0].values())
+
+
+def test_a_run_of_bad_steps_stops_the_training(make_cfg, tmp_path, monkeypatch):
+    monkeypatch.setattr("physgen_ros.train.trainer.MAX_BAD_STEPS", 2)
+    with pytest.raises(FloatingPointError, match="3 steps in a row"):
+        _fit_bad(make_cfg("schedule.steps=6", out=tmp_path / "nan"), {1, 2, 3}, "loss")
