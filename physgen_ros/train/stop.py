@@ -2,7 +2,14 @@
 
 :func:`~physgen_ros.train.trainer.fit` enters :class:`StopOnSignal` around its loop, checks
 :func:`stop_requested` after each step, and on a stop saves the state at that step and
-returns; loader workers (:func:`worker_init`) leave the signals to the trainer.
+returns.
+
+Loader workers (:func:`worker_init`) ignore both signals: a SIGTERM to the whole process
+group (a session ending, ``pkill -f``) would otherwise end them mid-step, and the loader's
+SIGCHLD handler would raise in the trainer wherever it is (inside ``backward``, say), before
+it can save. ``fit`` shuts its loader down itself when it leaves (the workers get their stop
+sentinel): left to interpreter exit, multiprocessing would ``terminate`` them with SIGTERM,
+which they ignore, and wait forever.
 """
 
 from __future__ import annotations
@@ -51,8 +58,7 @@ class StopOnSignal:
 
 
 def worker_init(worker_id: int) -> None:
-    """Loader workers leave SIGTERM / SIGINT to the main process, which stops after the step
-    in flight and saves (:class:`StopOnSignal`); the workers end with it."""
+    """Loader ``worker_init_fn``: ignore SIGTERM / SIGINT (module docstring), then seed."""
     for sig in StopOnSignal.SIGNALS:
         signal.signal(sig, signal.SIG_IGN)
     seed_worker(worker_id)

@@ -346,6 +346,13 @@ def fit(
                 break
     finally:
         stop.__exit__()
+        # Shut the loader's workers down now, not at exit (train/stop.py): with persistent
+        # workers the loader and its iterator can outlive this frame until a garbage
+        # collection, and at exit multiprocessing would wait for workers that ignore SIGTERM.
+        shutdown = getattr(batches, "_shutdown_workers", None)  # torch's own, not public
+        if shutdown is not None:
+            shutdown()
+        del batches
     bar.close()
 
     # 5. Nothing left to do (resumed at or past the end): make sure the export exists.

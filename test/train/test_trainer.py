@@ -1,8 +1,12 @@
 """The generic trainer through the VAE: overfitting, outputs, exact resume after a kill."""
 
 import json
+import multiprocessing
 import os
 import signal
+import subprocess
+import sys
+import time
 
 import pytest
 import torch
@@ -10,6 +14,7 @@ from safetensors.torch import load_file
 from torch.utils.data import Dataset
 
 from physgen_ros.models.checkpoint import load_checkpoint
+from physgen_ros.models.config_io import to_dict
 from physgen_ros.train.distributed import DistInfo
 from physgen_ros.train.state import load_train_state, seed_everything
 from physgen_ros.train.trainer import fit
@@ -211,3 +216,36 @@ def test_a_run_of_bad_steps_stops_the_training(make_cfg, tmp_path, monkeypatch):
     monkeypatch.setattr("physgen_ros.train.trainer.MAX_BAD_STEPS", 2)
     with pytest.raises(FloatingPointError, match="3 steps in a row"):
         _fit_bad(make_cfg("schedule.steps=6", out=tmp_path / "nan"), {1, 2, 3}, "loss")
+
+
+def test_sigterm_to_the_process_group_ends_the_cli_run_with_its_state_saved(make_cfg, tmp_path):
+    # What a session's end or `pkill -f` does: every process of the run, loader workers
+    # included, gets SIGTERM. The trainer saves the last finished step and exits 143 (not 0:
+    # not finished), promptly (a worker that ignored SIGTERM once hung its exit).
+    cfg = make_cfg("schedule.steps=100000", "data.workers=1", out=tmp_path / "run")
+    config = tmp_path / "vae.json"
+    config.write_text(json.dumps(to_dict(cfg)))
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    proc = subprocess.Popen([sys.executable, "-m", "physgen_ros.cli.main", "train", "vae",
+                             "--config", str(config)], env=env, start_new_session=True,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    log = tmp_path / "run" / "log.jsonl"
+    deadline = time.monotonic() + 120
+    while not (log.is_file() and len(log.read_text().splitlines()) >= 3):
+        assert proc.poll() is None and time.monotonic() < deadline, "the run did not start"
+        time.sleep(0.2)
+    os.killpg(proc.pid, signal.SIGTERM)
+    try:
+        _, err = proc.communicate(timeout=60)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        raise AssertionError("the run did not exit within 60 s of SIGTERM") from None
+    assert proc.returncode == 143, err.decode()[-2000:]
+    step = load_train_state(tmp_path / "run" / "train_state.pt")["step"]
+    assert 3 <= step < 100000
+    assert b"SIGTERM: saved" in err
+
+
+def test_no_loader_worker_outlives_the_run(make_cfg, tmp_path):
+    _fit(make_cfg("schedule.steps=2", "data.workers=1", out=tmp_path / "w"))
+    assert multiprocessing.active_children() == []
