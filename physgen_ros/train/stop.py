@@ -18,9 +18,7 @@ import signal
 import threading
 from typing import Any
 
-import torch
-
-from physgen_ros.train.distributed import DistInfo, all_reduce_mean
+from physgen_ros.train.distributed import DistInfo, any_rank
 from physgen_ros.train.state import seed_worker
 
 
@@ -66,7 +64,4 @@ def worker_init(worker_id: int) -> None:
 
 def stop_requested(stop: StopOnSignal, dist_info: DistInfo) -> bool:
     """Whether any rank got a stop signal (all ranks then save and leave at the same step)."""
-    flag = torch.tensor([1.0 if stop.received else 0.0], dtype=torch.float64)
-    if dist_info.distributed:
-        flag = all_reduce_mean(flag, dist_info)
-    return bool(flag.item() > 0.0)
+    return any_rank(stop.received is not None, dist_info)

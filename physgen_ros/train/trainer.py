@@ -44,6 +44,7 @@ from physgen_ros.train.distributed import (
     DistInfo,
     all_gather_objects,
     all_reduce_mean,
+    any_rank,
     barrier,
     init_distributed,
     shutdown_distributed,
@@ -96,14 +97,6 @@ class FitResult:
     val: dict[str, float] = field(default_factory=dict)
     seconds_per_step: float = float("nan")
     stopped_by: str | None = None  # "SIGTERM" / "SIGINT": saved at ``step`` and left early
-
-
-def _any_rank(flag: bool, dist_info: DistInfo) -> bool:
-    """Whether ``flag`` holds on any rank (on one process: ``flag``)."""
-    if not dist_info.distributed:
-        return flag
-    t = torch.tensor([1.0 if flag else 0.0], dtype=torch.float64)
-    return bool(all_reduce_mean(t, dist_info).item() > 0.0)
 
 
 def _to_device(batch: Any, device: torch.device) -> Any:
@@ -270,7 +263,7 @@ def fit(
             # as they were; the step counts, so data and seeds stay in step): an unattended run
             # spanning sessions survives a rare bad batch instead of dying on it, or of
             # stepping on NaN gradients. Decided on every rank alike (DDP).
-            bad = _any_rank(not math.isfinite(loss_value), dist_info)
+            bad = any_rank(not math.isfinite(loss_value), dist_info)
             grad_norm = float("nan")
             opt.zero_grad(set_to_none=True)
             if not bad:
