@@ -10,6 +10,9 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
+from physgen_ros.models.region_decode import Box, bounding_box, decode_boxes
+from physgen_ros.models.vae import Decoder
+
 DEFAULT_TAU = 0.1
 
 
@@ -66,3 +69,44 @@ def time_weighted_mean(per_sample: torch.Tensor, t: torch.Tensor) -> torch.Tenso
     if per_sample.shape != t.shape:
         raise ValueError(f"losses {tuple(per_sample.shape)} and times {tuple(t.shape)} differ")
     return (time_weight(t) * per_sample).mean()
+
+
+def physics_boxes(hand_sdf: torch.Tensor, contacts: torch.Tensor) -> list[Box | None]:
+    """Per sample, the box of the voxels the physics terms read: inside the hand or touched."""
+    needed = (hand_sdf < 0) | (contacts > 0)  # (N, 1, R, R, R)
+    return [bounding_box(m[0]) for m in needed]
+
+
+def decoded_physics_terms(
+    decoder: Decoder,
+    z: torch.Tensor,
+    hand_sdf: torch.Tensor,
+    contacts: torch.Tensor,
+    tau: float = DEFAULT_TAU,
+    region: bool = True,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """(L_NI, L_C) per sample, each ``(N,)``, of the SDF the frozen ``decoder`` makes of ``z``.
+
+    ``region``: decode only each sample's box of hand-interior and contact voxels
+    (models/region_decode.py) — the same values as the full decode (the terms read nothing
+    else, and their normalisers count voxels inside the box), ~20 % fewer FLOPs with the
+    shipped VAE. ``region=False`` is the paper's full 64³ decode.
+    """
+    if not region:
+        sdf = decoder(z).float()
+        return ni_loss_per_sample(sdf, hand_sdf, tau), contact_loss_per_sample(sdf, contacts)
+    res = hand_sdf.shape[-1]
+    boxes = physics_boxes(hand_sdf, contacts)
+    crops = decode_boxes(decoder, z, boxes, res)
+    zero = z.new_zeros(())
+    ni, c = [], []
+    for i, (box, crop) in enumerate(zip(boxes, crops, strict=True)):
+        if box is None:  # no hand voxel and no contact: both terms are zero
+            ni.append(zero)
+            c.append(zero)
+            continue
+        where = (slice(i, i + 1), slice(None), *box.slices)
+        crop = crop.float()
+        ni.append(ni_loss_per_sample(crop, hand_sdf[where], tau)[0])
+        c.append(contact_loss_per_sample(crop, contacts[where])[0])
+    return torch.stack(ni), torch.stack(c)

@@ -25,6 +25,10 @@ x̂0 = (1 − σ_min) x_k − s(t_k) v. Choices where the paper is vague (stated
 - Cost (beyond the paper): each fresh g_k costs a 64³ decode plus its backward, more than a
   transformer call. ``interval`` = n computes a fresh g_k every n-th guided step and reuses
   the last one in between (θ keeps its momentum update); n = 1 is the paper's scheme.
+  ``region_decode`` (default) decodes only the box of hand-interior and contact voxels that
+  E reads (``models/region_decode.py``): the same E and ∇E to float rounding, the decoder's
+  16³ trunk in full and its local head on the box (~20 % fewer FLOPs per gradient with the
+  shipped VAE); False is the paper's full 64³ decode.
 - Precision: ``precision = "auto"`` (default) runs the transformer and the decoder under
   bfloat16 autocast only where this machine does bf16 faster (``models/precision.py``: ~3×
   on AMX CPUs, 3–50× slower where it is emulated); ``"bf16"`` / ``"fp32"`` force it.
@@ -50,7 +54,12 @@ from dataclasses import asdict, dataclass, field, replace
 import torch
 
 from physgen_ros.inference.hand_refine import HandPoseRefiner, HandRefineConfig
-from physgen_ros.inference.physics import DEFAULT_TAU, contact_loss_per_sample, ni_loss_per_sample
+from physgen_ros.inference.physics import (
+    DEFAULT_TAU,
+    contact_loss_per_sample,
+    decoded_physics_terms,
+    ni_loss_per_sample,
+)
 from physgen_ros.models.flow import (
     FlowCondition,
     FlowTransformer,
@@ -80,6 +89,10 @@ class GuidanceConfig:
     interval: int = 1
     normalize: bool = True
     project_contact: bool = True
+    # decode only the box of hand-interior and contact voxels the energy reads: the same
+    # energy and gradient (inference/physics.py, models/region_decode.py); False: the paper's
+    # full decode. The hand refiner needs the full estimate and turns it off.
+    region_decode: bool = True
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.beta < 1.0:
@@ -184,24 +197,45 @@ def _guidance_grads(
     targets: PhysicsTargets,
     cfg: GuidanceConfig,
     precision: str = "fp32",
-) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor, torch.Tensor]:
-    """∇_{x̂0} E and ∇_{x̂0} L_C (for the projection), the per-sample energy and Ŝ_o."""
+    full: bool = True,
+) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor, torch.Tensor | None]:
+    """∇_{x̂0} E and ∇_{x̂0} L_C (for the projection), the per-sample energy and Ŝ_o.
+
+    ``full=False`` decodes only the box the energy reads (``cfg.region_decode``): the same
+    energy and gradients, and no Ŝ_o (None).
+    """
     x0 = x0.detach().requires_grad_(True)
     # .backward() into the leaf rather than autograd.grad: torch's FLOP counter (bench) cannot
     # follow autograd.grad. Callers freeze the decoder (Reconstructor does) so only x0 collects
     # gradients.
+    sdf = None
     with torch.enable_grad():
-        with autocast(precision, x0.device):
-            sdf = vae.decode(x0)
-        sdf = sdf.float()
-        energy, _, l_c = physics_energy(sdf, targets, cfg)
+        if full:
+            with autocast(precision, x0.device):
+                sdf = vae.decode(x0)
+            sdf = sdf.float()
+            energy, _, l_c = physics_energy(sdf, targets, cfg)
+        else:
+            k = x0.shape[0]
+            with autocast(precision, x0.device):
+                l_ni, l_c = decoded_physics_terms(
+                    vae.decoder, x0, targets.hand_sdf.expand(k, -1, -1, -1, -1),
+                    targets.contacts.expand(k, -1, -1, -1, -1), cfg.tau, region=True)
+            l_ni, l_c = l_ni.float(), l_c.float()
+            energy = cfg.lambda_ni * l_ni + cfg.lambda_c * l_c
+        if not energy.requires_grad:  # nothing to read: no hand voxel and no contact
+            zero = torch.zeros_like(x0)
+            return zero, (zero if cfg.project_contact else None), energy.detach(), sdf
         energy.sum().backward(retain_graph=cfg.project_contact)
         g_e, x0.grad = x0.grad, None
         g_c = None
         if cfg.project_contact:
-            l_c.sum().backward()
-            g_c = x0.grad
-    return g_e, g_c, energy.detach(), sdf.detach()
+            if l_c.requires_grad:
+                l_c.sum().backward()
+                g_c = x0.grad
+            else:
+                g_c = torch.zeros_like(x0)
+    return g_e, g_c, energy.detach(), None if sdf is None else sdf.detach()
 
 
 def sample(
@@ -254,7 +288,8 @@ def sample(
             if guided and step >= g_cfg.start_step:
                 if g is None or (step - g_cfg.start_step) % g_cfg.interval == 0:
                     x0 = estimate_x0(x, v, t)
-                    g_e, g_c, energy, sdf_est = _guidance_grads(vae, x0, targets, g_cfg, amp)
+                    g_e, g_c, energy, sdf_est = _guidance_grads(
+                        vae, x0, targets, g_cfg, amp, full=refining or not g_cfg.region_decode)
                     g = (1.0 - SIGMA_MIN) * g_e  # chain rule through x̂0 (v held fixed)
                     if g_cfg.normalize:
                         g = g / _rms(g)

@@ -51,8 +51,7 @@ import torch
 from torch import nn
 
 from physgen_ros.inference.physics import (
-    contact_loss_per_sample,
-    ni_loss_per_sample,
+    decoded_physics_terms,
     time_weighted_mean,
 )
 from physgen_ros.models.checkpoint import load_checkpoint
@@ -145,16 +144,17 @@ class FlowObjective(nn.Module):
                 else cfg.lambda_ni
             )
             x0_hat = estimate_x0(x_t, v, t, cfg.sigma_min)  # gradients flow through v
-            with amp:
-                sdf = self.vae.decode(x0_hat).float()  # (N, 1, R, R, R), frozen decoder
             if cfg.hand_sdf == "stored":
                 hand_sdf = batch["hand_sdf"]
             else:
                 with torch.no_grad():
                     hand_sdf = self.vae.decode(batch["hand_latent"])
             contacts = batch["touch"][:, :1]  # C, (N, 1, R, R, R)
-            ni = time_weighted_mean(keep * ni_loss_per_sample(sdf, hand_sdf, cfg.tau), t)
-            contact = time_weighted_mean(keep * contact_loss_per_sample(sdf, contacts), t)
+            with amp:  # the frozen decoder; the terms themselves in float32
+                ni_each, c_each = decoded_physics_terms(
+                    self.vae.decoder, x0_hat, hand_sdf, contacts, cfg.tau, cfg.region_decode)
+            ni = time_weighted_mean(keep * ni_each.float(), t)
+            contact = time_weighted_mean(keep * c_each.float(), t)
             loss = loss + lam_ni * ni + cfg.lambda_c * contact
             terms.update(
                 ni=float(ni.detach()), contact=float(contact.detach()), lambda_ni=float(lam_ni)

@@ -154,6 +154,9 @@ class FlowLossConfig:
     lambda_c: float = 1.0
     tau: float = DEFAULT_TAU
     hand_sdf: str = "stored"
+    # decode x̂0 only on each sample's box of hand-interior and contact voxels: the same loss
+    # and gradients as the paper's full decode (False), fewer FLOPs (inference/physics.py)
+    region_decode: bool = True
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.sigma_min < 1.0:

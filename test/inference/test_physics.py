@@ -57,3 +57,39 @@ def test_time_weighting_and_shape_checks():
     assert time_weighted_mean(per, torch.tensor([0.0, 0.5])) == pytest.approx((1 + 0.25) / 2)
     with pytest.raises(ValueError, match="differ"):
         ni_loss_per_sample(torch.zeros(1, 1, 4, 4, 4), torch.zeros(1, 1, 4, 4, 5))
+
+
+def test_region_decoded_terms_equal_the_full_decodes_with_their_gradients():
+    """L_NI and L_C read the decoded SDF only inside the hand and at contacts: the box decode
+    gives the paper's full-decode values and gradients; a sample with neither gives zeros."""
+    import numpy as np
+
+    from physgen_ros.geometry.grid import voxel_centers
+    from physgen_ros.inference.physics import decoded_physics_terms
+    from physgen_ros.models.vae import StructureVAE, vae_tiny
+
+    torch.manual_seed(0)
+    vae = StructureVAE(vae_tiny()).eval().requires_grad_(False)
+    with torch.no_grad():
+        for p in vae.parameters():
+            p.normal_(0.0, 0.2)
+        vae.decoder.out.bias -= vae.decode(torch.zeros(1, 8, 16, 16, 16)).median()  # signs
+    pts = torch.from_numpy(voxel_centers(64).astype(np.float32))
+    hand = torch.stack([
+        torch.linalg.norm(pts - torch.tensor([0.4, -0.2, 0.1]), dim=-1) - 0.3,
+        torch.linalg.norm(pts - torch.tensor([0.0, 0.0, 0.0]), dim=-1) + 0.1,  # no interior
+    ])[:, None]
+    contacts = torch.zeros(2, 1, 64, 64, 64)
+    contacts[0, 0, 40, 12:15, 30] = 1  # outside the hand's box: it must grow to hold them
+    z = torch.randn(2, 8, 16, 16, 16, generator=torch.Generator().manual_seed(5))
+    out = {}
+    for region in (True, False):
+        x = z.clone().requires_grad_(True)
+        ni, c = decoded_physics_terms(vae.decoder, x, hand, contacts, 0.1, region=region)
+        (3.0 * ni + c).sum().backward()
+        out[region] = (ni.detach(), c.detach(), x.grad)
+    for a, b in zip(out[True], out[False], strict=True):
+        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-6)
+    assert float(out[True][0][0]) > 0 and float(out[True][1][0]) > 0
+    assert float(out[True][0][1]) == 0 and float(out[True][1][1]) == 0
+    assert float(out[True][2][1].abs().max()) == 0

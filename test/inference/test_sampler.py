@@ -60,6 +60,21 @@ def test_same_seed_same_sample_whatever_k(models):
     assert c.best == int(torch.argmin(c.energy)) and c.energy.shape == (2,)
 
 
+def test_region_decode_samples_what_the_full_decode_does(models):
+    """Guidance through the box decode (the default) follows the paper's full-decode path."""
+    flow, vae, cond, targets = models
+    base = GuidanceConfig(start_step=1, eta=3e-3, rho=0.05)
+    runs = {
+        region: sample(flow, vae, cond, SamplerConfig(steps=5, guidance=GuidanceConfig(
+            **{**base.__dict__, "region_decode": region})), [3], targets)
+        for region in (True, False)
+    }
+    assert len(runs[True].history) == 4
+    torch.testing.assert_close(runs[True].latents, runs[False].latents, rtol=1e-4, atol=1e-5)
+    for a, b in zip(runs[True].history, runs[False].history, strict=True):
+        assert a["energy"] == pytest.approx(b["energy"], rel=1e-4)
+
+
 class PointMassFlow:
     """The exact flow-matching velocity of a data distribution concentrated at ``x_star``.
 

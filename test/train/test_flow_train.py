@@ -304,6 +304,29 @@ def test_physics_gradients_reach_the_flow_model_not_the_vae(world, tmp_path):
     assert all(p.grad is None for p in vae.parameters())
 
 
+def test_region_decode_trains_on_the_full_decodes_loss_and_gradients(world, tmp_path):
+    """loss.region_decode (the default) decodes only the hand and contact boxes: the same
+    loss, terms and flow-model gradients as the paper's full decode."""
+    vae = _tiny_vae(0)
+    with torch.no_grad():  # an SDF with both signs inside the hands, so L_NI is not 0
+        for p in vae.decoder.parameters():
+            p.normal_(0.0, 0.2)
+        vae.decoder.out.bias -= vae.decode(torch.zeros(1, 8, 16, 16, 16)).median()
+    runs = {}
+    for region in (True, False):
+        obj, batch = _objective(world, tmp_path, vae, f"loss.region_decode={str(region).lower()}",
+                                "loss.p_uncond=0")
+        loss, terms = _run(obj, batch)
+        loss.backward()
+        runs[region] = (float(loss.detach()), terms, obj.model.out_layer.weight.grad.clone())
+    (la, ta, ga), (lb, tb, gb) = runs[True], runs[False]
+    assert ta["ni"] > 0 and ta["contact"] > 0
+    assert la == pytest.approx(lb, rel=1e-5)
+    for key in ("fm", "ni", "contact"):
+        assert ta[key] == pytest.approx(tb[key], rel=1e-4)
+    torch.testing.assert_close(ga, gb, rtol=1e-4, atol=3e-5 * float(gb.abs().max()))
+
+
 def test_ni_warmup_and_update_count():
     assert [ni_weight(2.0, 4, u) for u in (0, 1, 3, 10)] == [0.5, 1.0, 2.0, 2.0]
     assert ni_weight(2.0, 0, 0) == 2.0
