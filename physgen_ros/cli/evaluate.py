@@ -29,6 +29,8 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         cfg = replace(cfg, max_samples=min(cfg.max_samples or 6, 6), seeds=cfg.seeds[:1])
     if args.no_noise:
         cfg = replace(cfg, noise=())
+    if args.checkpoint:
+        cfg = replace(cfg, checkpoint=args.checkpoint)
     reconstructor = None
     if any(m.startswith("ours") for m in cfg.methods):
         from physgen_ros.inference.pipeline import Reconstructor
@@ -112,7 +114,40 @@ def add_eval(sub: argparse._SubParsersAction) -> None:
     )
     ev.add_argument("--mesh-folder", default=None,
                     help="where a mesh-folder test set's meshes are now, if they moved")
+    ev.add_argument("--checkpoint", default=None,
+                    help="a Stage A folder for the model methods (overrides the config's)")
     ev.set_defaults(func=_cmd_eval)
+
+
+def _run_method(text: str) -> tuple[str, str]:
+    run, sep, method = text.rpartition(":")
+    return (run, method) if sep and run else (text, "ours")
+
+
+def _cmd_compare(args: argparse.Namespace) -> int:
+    from physgen_ros.eval.aggregate import jsonable
+    from physgen_ros.eval.compare import load_records, paired, table
+
+    (run_a, m_a), (run_b, m_b) = _run_method(args.a), _run_method(args.b)
+    try:
+        result = paired(load_records(run_a), m_a, load_records(run_b), m_b)
+    except (FileNotFoundError, ValueError) as exc:
+        print(f"physgen compare: {exc}", file=sys.stderr)
+        return 2
+    print(table(result, f"{run_a}:{m_a}", f"{run_b}:{m_b}"))
+    if args.out:
+        Path(args.out).write_text(json.dumps(jsonable(
+            {"a": f"{run_a}:{m_a}", "b": f"{run_b}:{m_b}", "bins": result}), indent=1))
+    return 0
+
+
+def add_compare(sub: argparse._SubParsersAction) -> None:
+    """``physgen compare``."""
+    cmp = sub.add_parser("compare", help="two evaluation runs paired per view (B against A)")
+    cmp.add_argument("a", help="RUN[:METHOD] (an eval --out folder; method default: ours)")
+    cmp.add_argument("b", help="RUN[:METHOD], e.g. runs/eval_full:baseline")
+    cmp.add_argument("--out", default=None, help="also write the figures as JSON here")
+    cmp.set_defaults(func=_cmd_compare)
 
 
 def add_bench(sub: argparse._SubParsersAction) -> None:

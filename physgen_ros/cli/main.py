@@ -1,9 +1,9 @@
 """The ``physgen`` command line: the parser and ``main`` (the ``physgen`` console script).
 
 The commands live by group beside this module: ``reconstruct`` (demo, reconstruct, replay),
-``data``, ``train``, ``evaluate`` (eval, bench). Each is a thin ``main``-style function over the
-library; the work lives in the modules where tests reach it, and each imports what it needs
-when it runs, so ``physgen --help`` stays quick.
+``data``, ``train``, ``evaluate`` (eval, compare, bench). Each is a thin ``main``-style
+function over the library; the work lives in the modules where tests reach it, and each
+imports what it needs when it runs, so ``physgen --help`` stays quick.
 """
 
 from __future__ import annotations
@@ -28,6 +28,7 @@ def build_parser() -> argparse.ArgumentParser:
         reconstruct.add_reconstruct,
         reconstruct.add_replay,
         evaluate.add_eval,
+        evaluate.add_compare,
         train.add_train,
         evaluate.add_bench,
     ):
