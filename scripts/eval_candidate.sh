@@ -1,0 +1,55 @@
+#!/usr/bin/env bash
+# End of a session's run (issue 14; docs/STATUS.md): the candidate against the shipped model.
+# usage: scripts/eval_candidate.sh [FLOW_RUN]   (default runs/flow_finetune_lifted_warm)
+#   1. stops the trainer (SIGTERM: it saves the step in flight and exports its EMA weights);
+#   2. assembles the candidate Stage A folder runs/stage_a_candidate (the shipped VAE and
+#      inference defaults, the run's flow model);
+#   3. the yardstick: both flow models' held-out terms on the run's validation set;
+#   4. both through the full preset's 40 clean views (ours, ours without guidance, baseline),
+#      two --shard processes each; the shipped model's run is reused if it is complete;
+#   5. the paired tables: candidate against shipped, and each against the baseline.
+# Everything lands in runs/; the decision to ship is made by hand from runs/candidate.md.
+set -u
+cd "$(dirname "$0")/.."; source .venv/bin/activate
+RUN=${1:-runs/flow_finetune_lifted_warm}
+CFG=config/train_flow_finetune_lifted_warm.yaml
+SHIPPED=physgen_ros/weights/stage_a
+export OMP_NUM_THREADS=1
+log() { echo "[eval_candidate $(date +%H:%M:%S)] $*"; }
+
+pkill -TERM -f "run_session.sh" || true
+pkill -TERM -f "physgen data generate --kind grasp --out datasets/grasp_train_s6" || true
+if pgrep -f "physgen train flow --config $CFG" > /dev/null; then
+  pkill -TERM -f "physgen train flow --config $CFG"
+  while pgrep -f "physgen train flow --config $CFG" > /dev/null; do sleep 2; done
+fi
+log "trainer stopped: $(tail -n 1 "$RUN/log.jsonl" | cut -c1-200)"
+rm -rf runs/stage_a_candidate
+physgen train ship --vae $SHIPPED/vae --flow "$RUN/model" --out runs/stage_a_candidate \
+  --inference config/stage_a_inference.yaml > runs/ship_candidate.log 2>&1 || {
+  log "ship failed: runs/ship_candidate.log"; exit 1; }
+
+for who in shipped candidate; do
+  flow=$SHIPPED/flow; [ $who = candidate ] && flow=runs/stage_a_candidate/flow
+  physgen train flow-val --config $CFG --flow $flow > runs/flow_val_$who.json 2> runs/flow_val_$who.log &
+done
+wait
+log "yardstick: shipped $(cat runs/flow_val_shipped.json) candidate $(cat runs/flow_val_candidate.json)"
+
+evaluate() {  # $1: out folder, $2: Stage A folder
+  physgen eval --config config/eval_full.yaml --no-noise --checkpoint "$2" --out "$1" --shard 0/2 \
+    > "$1.shard0.log" 2>&1 &
+  physgen eval --config config/eval_full.yaml --no-noise --checkpoint "$2" --out "$1" --shard 1/2 \
+    > "$1.shard1.log" 2>&1
+  wait
+  physgen eval --config config/eval_full.yaml --no-noise --checkpoint "$2" --out "$1" > "$1.log" 2>&1
+}
+[ -f runs/eval_shipped/records.json ] || evaluate runs/eval_shipped $SHIPPED
+evaluate runs/eval_candidate runs/stage_a_candidate
+{
+  physgen compare runs/eval_shipped runs/eval_candidate
+  physgen compare runs/eval_shipped:ours_no_guidance runs/eval_candidate:ours_no_guidance
+  physgen compare runs/eval_candidate:baseline runs/eval_candidate:ours
+  physgen compare runs/eval_candidate:baseline runs/eval_candidate:ours_no_guidance
+} > runs/candidate.md
+log "done: runs/candidate.md"
