@@ -29,6 +29,8 @@ physgen data generate --kind grasp --split test --out datasets/grasp_val --objec
   --grasps-per-object 2 --views 4 --seed 1 --workers 1 --compact >> runs/gen_val.log 2>&1
 GENS=()
 for s in $SHARDS; do
+  old=$(pgrep -f -- "--out datasets/grasp_train_s6 .*--shard $s/8" | head -n 1)
+  if [ -n "$old" ]; then GENS+=("$old"); continue; fi  # already running (a restarted script)
   nice -n 8 $G --shard "$s/8" >> "runs/gen_shard_$s.log" 2>&1 &
   GENS+=($!)
 done
@@ -43,13 +45,23 @@ done
   --split test --out datasets/grasp_test --objects 24 --grasps-per-object 2 --views 24 \
   --seed 0 --workers 1 >> runs/gen_test.log 2>&1 &)
 
-# 2. the trainer sees the shards on disk when it starts: the generators pause while the new
-#    shards are encoded and indexed, and the trainer is restarted (it saves on SIGTERM) each
-#    time RESTART_EVERY more objects exist, so the data it sees keeps growing
+# 2. the trainer sees the shards on disk when it starts: the new shards are encoded (18 s a
+#    shard) while the generators go on, then the generators pause for the catch-up encode of
+#    the few made meanwhile and until the trainer has indexed its data (a shard without
+#    latents would stop it); the trainer is restarted (it saves on SIGTERM) each time
+#    RESTART_EVERY more objects exist, so the data it sees keeps growing
 RESTART_EVERY=${RESTART_EVERY:-60}
+latents() { ls datasets/grasp_train_s6.latents/shard_*.json 2>/dev/null | wc -l; }
 while :; do
+  # encode until only a few shards are left for the catch-up (each pass lists the shards
+  # that exist when it starts)
+  until [ $(( $(objects) - $(latents) )) -le 3 ]; do
+    physgen train encode --config $CFG >> runs/encode_warm.log 2>&1 || { log "encode failed"; exit 1; }
+  done
   pkill -STOP -f "physgen data generate --kind grasp --out datasets/grasp_train_s6" || true
-  physgen train encode --config $CFG >> runs/encode_warm.log 2>&1 || { log "encode failed"; exit 1; }
+  sleep 2
+  physgen train encode --config $CFG >> runs/encode_warm.log 2>&1 || {
+    pkill -CONT -f "physgen data generate" || true; log "encode failed"; exit 1; }
   seen=$(objects)
   tlog=runs/train_warm_$(date +%H%M%S).log
   nice -n 5 physgen train flow --config $CFG > "$tlog" 2>&1 &
