@@ -1,4 +1,5 @@
-"""``physgen train vae | encode | flow | flow-val | ship | vae-iou``: training and shipping.
+"""``physgen train vae | encode | flow | flow-val | distill | ship | vae-iou``: training and
+shipping.
 """
 
 from __future__ import annotations
@@ -15,7 +16,8 @@ def _cmd_train(args: argparse.Namespace) -> int:
         if not (args.vae and args.flow and args.out):
             raise ValueError("physgen train ship needs --vae, --flow and --out")
         inference = read_config_file(args.inference) if args.inference else None
-        result = assemble_stage_a(args.vae, args.flow, args.out, inference=inference)
+        result = assemble_stage_a(args.vae, args.flow, args.out, inference=inference,
+                                  guidance_decoder=args.guidance_decoder)
         print(json.dumps({"out": args.out, "hand": result["hand"]}))
         return 0
     if args.what == "vae-iou":
@@ -32,6 +34,11 @@ def _cmd_train(args: argparse.Namespace) -> int:
         from physgen_ros.train.vae import main as train_vae
 
         result = train_vae(load_vae_config(args.config, args.overrides))
+    elif args.what == "distill":
+        from physgen_ros.train.distill import load_distill_config
+        from physgen_ros.train.distill import main as train_distill
+
+        result = train_distill(load_distill_config(args.config, args.overrides))
     else:
         from physgen_ros.train.flow import encode_main
         from physgen_ros.train.flow import main as train_flow
@@ -58,10 +65,11 @@ def add_train(sub: argparse._SubParsersAction) -> None:
     train = sub.add_parser("train", help="train a model (resumes from its out folder)")
     train.add_argument(
         "what",
-        choices=("vae", "encode", "flow", "flow-val", "ship", "vae-iou"),
+        choices=("vae", "encode", "flow", "flow-val", "distill", "ship", "vae-iou"),
         help="vae; encode (pre-encode a flow config's datasets to latents); flow; flow-val "
         "(a --flow checkpoint's held-out terms on the config's validation set, as the run "
-        "logs them); ship (assemble a Stage A folder from a VAE and a flow checkpoint); "
+        "logs them); distill (a small decoder for the guidance's gradients, trained to imitate "
+        "the VAE's); ship (assemble a Stage A folder from a VAE and a flow checkpoint); "
         "vae-iou (a VAE checkpoint's occupancy IoU on --set FOLDER:KEY sets)",
     )
     train.add_argument("--config", help="experiment YAML/JSON (config/train_*)")
@@ -81,6 +89,9 @@ def add_train(sub: argparse._SubParsersAction) -> None:
     train.add_argument("--n", type=int, default=80, help="vae-iou: examples per set, spread evenly")
     train.add_argument(
         "--inference", help="ship: inference defaults (config/stage_a_inference.yaml)"
+    )
+    train.add_argument(
+        "--guidance-decoder", help="ship: a distilled guidance decoder (physgen train distill)"
     )
     train.add_argument("overrides", nargs="*", help="dotted overrides, e.g. optim.lr=3e-4")
     train.set_defaults(func=_cmd_train)

@@ -46,7 +46,7 @@ from physgen_ros.inference.hand_refine import HandPoseRefiner
 from physgen_ros.inference.sampler import PhysicsTargets, SamplerConfig, sample
 from physgen_ros.models.flow import FlowTransformer
 from physgen_ros.models.precision import autocast, precision_report
-from physgen_ros.models.vae import StructureVAE
+from physgen_ros.models.vae import Decoder, StructureVAE
 from physgen_ros.touch.contacts import contacts_in_camera, touch_tensor
 from physgen_ros.touch.sensor_file import HandSensors
 from physgen_ros.touch.xela import TactileReadings
@@ -179,21 +179,27 @@ class Reconstructor:
         hand: HandModel,
         sensors: HandSensors | None,
         cfg: ReconstructorConfig | None = None,
+        guide: Decoder | None = None,
     ) -> None:
         self.vae, self.flow = vae.eval(), flow.eval()
-        for p in (*vae.parameters(), *flow.parameters()):  # inference only: frozen
+        self.guide = None if guide is None else guide.eval()  # the distilled guidance decoder
+        for p in (*vae.parameters(), *flow.parameters(),
+                  *(guide.parameters() if guide is not None else ())):  # inference only
             p.requires_grad_(False)
         self.hand, self.sensors = hand, sensors
         self.cfg = cfg or ReconstructorConfig()
         if vae.cfg.resolution != 64 or flow.cfg.latent_resolution != vae.cfg.resolution // 4:
             raise ValueError("VAE and flow model do not fit together (latent resolutions)")
+        if guide is not None and (guide.cfg.resolution, guide.cfg.latent_channels) != (
+                vae.cfg.resolution, vae.cfg.latent_channels):
+            raise ValueError("the guidance decoder does not fit the VAE (its latent shape)")
 
     @classmethod
     def from_checkpoint(cls, path: str | Path, **overrides: Any) -> Reconstructor:
         """Load a Stage A folder: ``vae/`` and ``flow/`` checkpoints (the one loader) and
         ``stage_a.json`` naming the hand and the inference defaults the model was tuned with
-        (``sampler``, ``k``, ``seed``; see ``train/ship.py``); ``overrides`` replace
-        ReconstructorConfig fields."""
+        (``sampler``, ``k``, ``seed``; see ``train/ship.py``), and ``guidance_decoder/`` where
+        the folder has one; ``overrides`` replace ReconstructorConfig fields."""
         import json
 
         from physgen_ros.models.checkpoint import load_checkpoint
@@ -219,7 +225,13 @@ class Reconstructor:
         except (TypeError, ValueError) as exc:
             raise ValueError(f"{meta_path}: bad inference defaults ({exc})") from exc
         cfg = replace(ReconstructorConfig(), **{**defaults, **overrides})
-        return cls(vae, flow, hand, sensors, cfg)
+        guide = None
+        if (path / "guidance_decoder").is_dir():
+            guide, _ = load_checkpoint(path / "guidance_decoder", expected_kind="sdf_decoder")
+        elif cfg.sampler.guidance.decoder == "distilled":
+            raise ValueError(f"{meta_path}: guidance.decoder is 'distilled' but {path} has no "
+                             "guidance_decoder/")
+        return cls(vae, flow, hand, sensors, cfg, guide)
 
     # ---------------------------------------------------------------- checks
     def _check(self, obs: Observation) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -335,7 +347,8 @@ class Reconstructor:
         seed = self.cfg.seed if seed is None else int(seed)
         k = self.cfg.k if k is None else int(k)
         result = sample(
-            self.flow, self.vae, cond, sampler, [seed + i for i in range(k)], targets, refiner
+            self.flow, self.vae, cond, sampler, [seed + i for i in range(k)], targets, refiner,
+            self.guide,
         )
         lap("sample_ms")
         if result.refine is not None:

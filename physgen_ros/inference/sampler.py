@@ -68,9 +68,10 @@ from physgen_ros.models.flow import (
 )
 from physgen_ros.models.flow_matching import SIGMA_MIN, estimate_x0
 from physgen_ros.models.precision import autocast, check_precision, resolve_precision
-from physgen_ros.models.vae import StructureVAE
+from physgen_ros.models.vae import Decoder, StructureVAE
 
 SOLVERS = ("euler", "heun")
+GUIDANCE_DECODERS = ("full", "distilled")
 
 
 @dataclass(frozen=True)
@@ -93,8 +94,15 @@ class GuidanceConfig:
     # energy and gradient (inference/physics.py, models/region_decode.py); False: the paper's
     # full decode. The hand refiner needs the full estimate and turns it off.
     region_decode: bool = True
+    # "full": the energy through the VAE decoder (the paper); "distilled": through the Stage A
+    # folder's small guidance decoder (train/distill.py), ~3x fewer FLOPs a fresh gradient;
+    # the final mesh always comes from the VAE decoder
+    decoder: str = "full"
 
     def __post_init__(self) -> None:
+        if self.decoder not in GUIDANCE_DECODERS:
+            raise ValueError(f"guidance decoder must be one of {GUIDANCE_DECODERS}, "
+                             f"got {self.decoder!r}")
         if not 0.0 <= self.beta < 1.0:
             raise ValueError(f"guidance beta must be in [0, 1), got {self.beta}")
         if self.eta < 0 or self.rho < 0 or self.start_step < 0:
@@ -192,7 +200,7 @@ def _rms(x: torch.Tensor) -> torch.Tensor:
 
 
 def _guidance_grads(
-    vae: StructureVAE,
+    decoder: Decoder,
     x0: torch.Tensor,
     targets: PhysicsTargets,
     cfg: GuidanceConfig,
@@ -212,14 +220,14 @@ def _guidance_grads(
     with torch.enable_grad():
         if full:
             with autocast(precision, x0.device):
-                sdf = vae.decode(x0)
+                sdf = decoder(x0)
             sdf = sdf.float()
             energy, _, l_c = physics_energy(sdf, targets, cfg)
         else:
             k = x0.shape[0]
             with autocast(precision, x0.device):
                 l_ni, l_c = decoded_physics_terms(
-                    vae.decoder, x0, targets.hand_sdf.expand(k, -1, -1, -1, -1),
+                    decoder, x0, targets.hand_sdf.expand(k, -1, -1, -1, -1),
                     targets.contacts.expand(k, -1, -1, -1, -1), cfg.tau, region=True)
             l_ni, l_c = l_ni.float(), l_c.float()
             energy = cfg.lambda_ni * l_ni + cfg.lambda_c * l_c
@@ -246,6 +254,7 @@ def sample(
     seeds: list[int],
     targets: PhysicsTargets | None = None,
     refiner: HandPoseRefiner | None = None,
+    guide: Decoder | None = None,
 ) -> SampleResult:
     """Sample K = len(seeds) latents for one observation (``cond`` has batch 1).
 
@@ -254,6 +263,8 @@ def sample(
     fitted to all K samples. Guidance needs ``targets``; without them (or with
     ``cfg.guidance.enabled`` false) this is the plain CFG Euler sampler. The refiner (enabled
     in its own config) moves the hand between guided steps and the targets with it.
+    ``guide``: the distilled guidance decoder, needed when ``cfg.guidance.decoder`` is
+    "distilled".
     """
     if cond.batch != 1:
         raise ValueError(f"sample() takes one observation's condition, got batch {cond.batch}")
@@ -270,6 +281,12 @@ def sample(
     uncond_k = null_condition(cond_k, keep_hand=False)
     g_cfg = cfg.guidance
     guided = targets is not None and g_cfg.enabled
+    energy_decoder = vae.decoder
+    if guided and g_cfg.decoder == "distilled":
+        if guide is None:
+            raise ValueError("guidance.decoder is 'distilled' but no guidance decoder was given "
+                             "(a Stage A folder without guidance_decoder/?)")
+        energy_decoder = guide
     theta = torch.zeros_like(x)
     ts = time_grid(cfg.steps, cfg.time_shift)
     history: list[dict] = []
@@ -289,7 +306,8 @@ def sample(
                 if g is None or (step - g_cfg.start_step) % g_cfg.interval == 0:
                     x0 = estimate_x0(x, v, t)
                     g_e, g_c, energy, sdf_est = _guidance_grads(
-                        vae, x0, targets, g_cfg, amp, full=refining or not g_cfg.region_decode)
+                        energy_decoder, x0, targets, g_cfg, amp,
+                        full=refining or not g_cfg.region_decode)
                     g = (1.0 - SIGMA_MIN) * g_e  # chain rule through x̂0 (v held fixed)
                     if g_cfg.normalize:
                         g = g / _rms(g)

@@ -39,7 +39,7 @@ from torch import nn
 from physgen_ros.models.config_io import from_dict, to_dict
 from physgen_ros.models.flow import FlowTransformer
 from physgen_ros.models.flow_config import FlowConfig
-from physgen_ros.models.vae import StructureVAE, VAEConfig
+from physgen_ros.models.vae import Decoder, StructureVAE, VAEConfig
 
 FORMAT_VERSION = 1
 CONFIG_FILE = "config.json"
@@ -49,6 +49,7 @@ WEIGHTS_FILE = "model.safetensors"
 MODEL_KINDS: dict[str, tuple[type, type[nn.Module]]] = {
     "structure_vae": (VAEConfig, StructureVAE),
     "flow_transformer": (FlowConfig, FlowTransformer),
+    "sdf_decoder": (VAEConfig, Decoder),  # a distilled guidance decoder (train/distill.py)
 }
 
 

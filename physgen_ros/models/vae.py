@@ -143,6 +143,7 @@ class Decoder(nn.Module):
 
     def __init__(self, cfg: VAEConfig) -> None:
         super().__init__()
+        self.cfg = cfg  # a decoder alone is a checkpoint kind too (the guidance's student)
         c0, c1, c2 = cfg.channels
         b0, b1, b2 = cfg.blocks
         layers: list[nn.Module] = [nn.Conv3d(cfg.latent_channels, c2, 3, padding=1)]

@@ -6,6 +6,9 @@ Layout::
                         "trained": {"vae": run summary, "flow": run summary}}
     OUT/vae/           the Structure-VAE checkpoint (config.json + model.safetensors)
     OUT/flow/          the flow transformer checkpoint
+    OUT/guidance_decoder/  optional: a decoder distilled from the VAE's for the guidance's
+                       gradients (``physgen train distill``; used when guidance.decoder is
+                       "distilled")
 
 ``physgen train ship --vae runs/vae_small/model --flow runs/flow_finetune_small/model
 --out physgen_ros/weights/stage_a`` makes the shipped default. Both checkpoints are loaded
@@ -47,11 +50,14 @@ def assemble_stage_a(
     out: str | Path,
     hand: str = "icub_left_hand_mk3",
     inference: dict[str, Any] | None = None,
+    guidance_decoder: str | Path | None = None,
 ) -> dict[str, Any]:
     """Copy the two checkpoints into ``out`` and write ``stage_a.json``; return its content.
 
     ``inference`` holds the defaults the Reconstructor takes from the folder (``sampler``: a
     mapping of SamplerConfig fields, ``k``, ``seed``), the settings the model was tuned with.
+    ``guidance_decoder``: a distilled guidance decoder (``physgen train distill``) to ship
+    beside them; it must have been distilled from this VAE.
     """
     vae_dir, flow_dir, out = Path(vae_dir), Path(flow_dir), Path(out)
     vae, _ = load_checkpoint(vae_dir, expected_kind="structure_vae")
@@ -69,11 +75,22 @@ def assemble_stage_a(
                 f"{flow_dir} was trained on the latents of {trained_on}, whose encoder "
                 f"differs from {vae_dir}'s"
             )
+    if guidance_decoder is not None:
+        guidance_decoder = Path(guidance_decoder)
+        guide, info = load_checkpoint(guidance_decoder, expected_kind="sdf_decoder")
+        teacher = (info.get("train_config") or {}).get("teacher_sha256")
+        if teacher != vae_id["sha256"]:
+            raise ValueError(f"{guidance_decoder} was distilled from the VAE with weights sha256 "
+                             f"{teacher}, not from {vae_dir} ({vae_id['sha256']})")
+        if guide.cfg.latent_channels != vae.cfg.latent_channels:
+            raise ValueError(f"{guidance_decoder} does not fit {vae_dir} (latent channels)")
     if out.exists():
         shutil.rmtree(out)
     out.mkdir(parents=True)
     shutil.copytree(vae_dir, out / "vae")
     shutil.copytree(flow_dir, out / "flow")
+    if guidance_decoder is not None:
+        shutil.copytree(guidance_decoder, out / "guidance_decoder")
     meta = {
         "hand": hand,
         **(inference or {}),

@@ -75,6 +75,33 @@ def test_region_decode_samples_what_the_full_decode_does(models):
         assert a["energy"] == pytest.approx(b["energy"], rel=1e-4)
 
 
+def test_a_distilled_decoder_guides_and_only_when_given(models):
+    """guidance.decoder = distilled runs the energy through the given decoder: one equal to
+    the VAE's guides exactly as the VAE's; without one it is an error, and the final decode
+    stays the VAE's."""
+    from physgen_ros.models.vae import Decoder
+
+    flow, vae, cond, targets = models
+    guide = Decoder(vae.cfg)
+    guide.load_state_dict(vae.decoder.state_dict())
+    g = GuidanceConfig(start_step=1, eta=3e-3, rho=0.05, interval=2)
+    full = sample(flow, vae, cond, SamplerConfig(steps=4, guidance=g), [5], targets)
+    cfg = SamplerConfig(steps=4, guidance=GuidanceConfig(**{**g.__dict__, "decoder": "distilled"}))
+    same = sample(flow, vae, cond, cfg, [5], targets, guide=guide)
+    torch.testing.assert_close(same.latents, full.latents, rtol=0, atol=0)
+    with torch.no_grad():
+        for p in guide.parameters():
+            p.mul_(0.5)
+    other = sample(flow, vae, cond, cfg, [5], targets, guide=guide)
+    assert not torch.allclose(other.latents, full.latents)
+    with torch.no_grad():
+        torch.testing.assert_close(other.sdf, vae.decode(other.latents), rtol=0, atol=1e-6)
+    with pytest.raises(ValueError, match="no guidance decoder"):
+        sample(flow, vae, cond, cfg, [5], targets)
+    with pytest.raises(ValueError, match="guidance decoder must be one of"):
+        GuidanceConfig(decoder="tiny")
+
+
 class PointMassFlow:
     """The exact flow-matching velocity of a data distribution concentrated at ``x_star``.
 

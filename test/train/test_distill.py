@@ -1,0 +1,105 @@
+"""The distilled guidance decoder (train/distill.py): it learns the teacher, ships beside
+it, and guides like the teacher when it equals it."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from physgen_ros.data.storage import write_shard
+from physgen_ros.models.checkpoint import load_checkpoint, save_checkpoint
+from physgen_ros.models.vae import Decoder, StructureVAE, VAEConfig
+from physgen_ros.train.config import load_config
+from physgen_ros.train.distill import DistillConfig, LatentExamples, channel_std, main
+from physgen_ros.train.ship import assemble_stage_a
+
+TINY = VAEConfig(resolution=16, latent_channels=8, channels=(2, 4, 4), blocks=(0, 0, 1),
+                 middle_blocks=0)
+
+
+def _teacher(seed=0):
+    torch.manual_seed(seed)
+    return StructureVAE(TINY)  # untrained: a smooth random function of the latent
+
+
+def _latents(root, n, seed):
+    g = np.random.default_rng(seed)
+    scale = np.linspace(0.5, 2.0, 8, dtype=np.float32).reshape(8, 1, 1, 1)
+    samples = [({"object_latent": (scale * g.standard_normal((8, 4, 4, 4))).astype(np.float16)},
+                {"i": i}) for i in range(n)]
+    write_shard(root, 0, samples)
+    return root
+
+
+def _cfg(tmp_path, teacher_dir, *overrides):
+    base = [f"out={tmp_path / 'student'}", f"teacher={teacher_dir}",
+            f"data.train=[{_latents(tmp_path / 'lat_train', 16, 0)}]",
+            f"data.val=[{_latents(tmp_path / 'lat_val', 4, 1)}]",
+            "data.batch_size=4", "data.val_examples=4",
+            "model.channels=[4,8,8]", "model.blocks=[0,1,1]", "model.middle_blocks=1",
+            "optim.lr=3e-3", "optim.ema_decay=0.5", "schedule.warmup=0",
+            "schedule.log_every=5", "schedule.save_every=0", "schedule.val_every=0"]
+    return load_config(DistillConfig, None, [*base, *overrides])
+
+
+def test_latent_examples_and_channel_std(tmp_path):
+    root = _latents(tmp_path / "lat", 16, 0)
+    ds = LatentExamples([root], ["object_latent"])
+    assert len(ds) == 16 and ds[3].shape == (8, 4, 4, 4) and ds[3].dtype == torch.float32
+    stack = torch.stack([ds[i] for i in range(16)]).double()
+    expected = stack.transpose(0, 1).reshape(8, -1).std(dim=1, unbiased=False)
+    torch.testing.assert_close(channel_std([root], "object_latent").double(), expected,
+                               rtol=1e-4, atol=1e-6)
+
+
+def test_the_student_learns_the_teacher_and_ships_beside_it(tmp_path):
+    teacher_dir = save_checkpoint(tmp_path / "teacher", _teacher())
+    summary = main(_cfg(tmp_path, teacher_dir, "schedule.steps=200"))
+    rows = [json.loads(x) for x in (tmp_path / "student" / "log.jsonl").read_text().splitlines()]
+    train = [r["l1_band"] for r in rows if r["split"] == "train"]
+    assert train[-1] < 0.5 * train[0]
+    assert summary["val"]["iou"] > 0 and summary["val"]["l1"] > 0
+    student, info = load_checkpoint(tmp_path / "student" / "model", expected_kind="sdf_decoder")
+    assert isinstance(student, Decoder) and student.cfg.channels == (4, 8, 8)
+    sha = json.loads((teacher_dir / "config.json").read_text())["weights"]["sha256"]
+    assert info["train_config"]["teacher_sha256"] == sha
+    # ship: accepted beside its teacher, refused beside another VAE
+    flow_dir = tmp_path / "flow"
+    _tiny_flow(flow_dir)
+    assemble_stage_a(teacher_dir, flow_dir, tmp_path / "stage_a",
+                     guidance_decoder=tmp_path / "student" / "model")
+    assert (tmp_path / "stage_a" / "guidance_decoder" / "config.json").is_file()
+    other = save_checkpoint(tmp_path / "other", _teacher(seed=1))
+    with pytest.raises(ValueError, match="distilled from the VAE"):
+        assemble_stage_a(other, flow_dir, tmp_path / "stage_b",
+                         guidance_decoder=tmp_path / "student" / "model")
+
+
+def _tiny_flow(folder):
+    from physgen_ros.models.flow import FlowTransformer
+    from physgen_ros.models.flow_config import flow_tiny
+
+    cfg = flow_tiny()
+    import dataclasses
+
+    cfg = dataclasses.replace(cfg, latent_resolution=4)
+    save_checkpoint(folder, FlowTransformer(cfg))
+
+
+def test_a_resumed_run_refuses_another_teacher(tmp_path):
+    teacher_dir = save_checkpoint(tmp_path / "teacher", _teacher())
+    main(_cfg(tmp_path, teacher_dir, "schedule.steps=2", "schedule.save_every=1"))
+    save_checkpoint(tmp_path / "teacher", _teacher(seed=1))  # same path, other weights
+    with pytest.raises(ValueError, match="not the VAE this run was started with"):
+        main(_cfg(tmp_path, teacher_dir, "schedule.steps=4"))
+
+
+def test_band_l1_closed_form():
+    from physgen_ros.train.distill import band_l1
+
+    target = torch.tensor([0.1, 0.1, 0.5, 0.5, -0.5, -0.5, 0.3])
+    pred = torch.tensor([0.15, -0.2, 0.4, -1.0, -0.1, -2.0, 0.0])
+    # inside the band: |p − t|; beyond: the distance to the band's edge on t's side, if short
+    expected = torch.tensor([0.05, 0.3, 0.0, 1.3, 0.2, 0.0, 0.3]).mean()
+    assert float(band_l1(pred, target, 0.3)) == pytest.approx(float(expected))
