@@ -34,7 +34,7 @@ optim:
   grad_clip: 1.0
   ema_decay: 0.999
 schedule:
-  steps: 3000
+  steps: 1400         # session 8: what fits before its evaluation (STATUS); extend when resumed
   warmup: 100
   decay: cosine
   min_lr_ratio: 0.1
