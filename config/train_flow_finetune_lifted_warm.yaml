@@ -29,12 +29,16 @@ data:
   encode_batch_size: 8
 optim:
   lr: 1.0e-4           # half the shipped finetuning's peak: it starts from a trained model
+  # the lifted stream starts at zero: at 1e-4 its output layer had moved to a norm of 0.01
+  # after 100 steps (session 8), so it learns at the from-scratch pretraining's pace instead
+  lr_scale_prefixes: [lifted_encoder.]
+  lr_scale: 5.0
   betas: [0.9, 0.999]
   weight_decay: 0.0
   grad_clip: 1.0
   ema_decay: 0.999
 schedule:
-  steps: 1400         # session 8: what fits before its evaluation (STATUS); extend when resumed
+  steps: 1000         # session 8: what fits before its evaluation (STATUS); extend when resumed
   warmup: 100
   decay: cosine
   min_lr_ratio: 0.1

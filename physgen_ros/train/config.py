@@ -66,9 +66,15 @@ class OptimConfig:
     weight_decay: float = 0.0
     grad_clip: float = 1.0
     ema_decay: float = 0.999
+    # Parameters whose names start with one of these prefixes learn at lr × lr_scale: a part
+    # added to a trained model, zero-initialised (e.g. the lifted stream on the shipped flow
+    # model, "lifted_encoder."), would otherwise barely leave zero at a finetuning lr.
+    lr_scale_prefixes: tuple[str, ...] = ()
+    lr_scale: float = 1.0
 
     def __post_init__(self) -> None:
         _check(self.lr > 0.0, f"optim.lr must be > 0, got {self.lr}")
+        _check(self.lr_scale > 0.0, f"optim.lr_scale must be > 0, got {self.lr_scale}")
         _check(
             len(self.betas) == 2 and all(0.0 <= b < 1.0 for b in self.betas),
             f"optim.betas must be two values in [0, 1), got {self.betas}",

@@ -109,6 +109,21 @@ def _to_device(batch: Any, device: torch.device) -> Any:
     return batch
 
 
+def _param_groups(model: nn.Module, optim: OptimConfig) -> list[dict[str, Any]]:
+    """The trained parameters, those named by ``optim.lr_scale_prefixes`` in a group of their
+    own at ``lr_scale`` (one group, as before, without prefixes)."""
+    named = [(n, p) for n, p in model.named_parameters() if p.requires_grad]
+    prefixes = tuple(optim.lr_scale_prefixes)
+    scaled = [p for n, p in named if prefixes and n.startswith(prefixes)]
+    if prefixes and not scaled:
+        raise ValueError(f"optim.lr_scale_prefixes {list(prefixes)} match no trained parameter")
+    rest = [p for n, p in named if not (prefixes and n.startswith(prefixes))]
+    groups = [{"params": rest, "lr_scale": 1.0}]
+    if scaled:
+        groups.append({"params": scaled, "lr_scale": float(optim.lr_scale)})
+    return groups
+
+
 def _check_resumable(state: dict, experiment: dict, path: Path) -> list[str]:
     """Refuse a state from a different model or seed; return the sections that changed."""
     old = state.get("experiment", {})
@@ -205,9 +220,10 @@ def fit(
     device = dist_info.device
     model.to(device)
     ema = EMA(model, cfg.optim.ema_decay)
-    params = [p for p in model.parameters() if p.requires_grad]
+    groups = _param_groups(model, cfg.optim)
+    params = [p for g in groups for p in g["params"]]
     opt = torch.optim.AdamW(
-        params, lr=cfg.optim.lr, betas=cfg.optim.betas, weight_decay=cfg.optim.weight_decay
+        groups, lr=cfg.optim.lr, betas=cfg.optim.betas, weight_decay=cfg.optim.weight_decay
     )
     start = 0
     if state is not None:
@@ -254,7 +270,7 @@ def fit(
             batch = _to_device(next(batches), device)
             lr = lr_at(step, cfg.optim, cfg.schedule)
             for group in opt.param_groups:
-                group["lr"] = lr
+                group["lr"] = lr * group["lr_scale"]
             s = step_seed(cfg.seed, dist_info.rank, step)
             torch.manual_seed(s)  # for code that draws from the global RNG (see state.py)
             loss, terms = step_fn(batch, generator=torch.Generator(device).manual_seed(s))
