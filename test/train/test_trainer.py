@@ -265,3 +265,21 @@ def test_lr_scale_prefixes_put_named_parameters_in_their_own_group():
     assert groups[1]["lr_scale"] == 5.0 and groups[1]["params"][0] is model[1].weight
     with pytest.raises(ValueError, match="match no trained parameter"):
         _param_groups(model, OptimConfig(lr_scale_prefixes=("lifted_encoder.",)))
+
+
+def test_a_scaled_group_moves_lr_scale_times_as_far(make_cfg, tmp_path):
+    """Adam's first update is lr · sign(g) per weight (bias-corrected m/√v = g/|g|): after one
+    step the decoder's output conv, scaled 10×, moved by 10 lr, everything else by lr."""
+    cfg = make_cfg("schedule.steps=1", "schedule.warmup=0", "optim.lr=1e-4",
+                   "optim.grad_clip=0", "optim.lr_scale_prefixes=[decoder.out.]",
+                   "optim.lr_scale=10")
+    seed_everything(cfg.seed)
+    before = StructureVAE(cfg.model.build()).state_dict()
+    result = _fit(cfg)
+    after = result.model.state_dict()
+    for name in ("decoder.out.weight", "encoder.out.weight"):
+        delta = (after[name] - before[name]).abs()
+        moved = delta[delta > 0]
+        expected = 1e-3 if name.startswith("decoder.out.") else 1e-4
+        assert moved.numel() > 0.9 * delta.numel()
+        torch.testing.assert_close(moved.median(), torch.tensor(expected), rtol=1e-3, atol=0)
