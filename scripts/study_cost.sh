@@ -1,0 +1,59 @@
+#!/usr/bin/env bash
+# Issue 15's quality study, as one resumable command (prepared in session 8, not yet run):
+#   nohup scripts/study_cost.sh > runs/study_cost.log 2>&1 &
+# 1. distils the guidance decoder (config/train_guidance_decoder.yaml; needs the grasp latents
+#    of datasets/grasp_train_s6.latents and datasets/grasp_val.latents, scripts/run_session.sh
+#    makes them; resumes);
+# 2. assembles one Stage A folder per sampler variant below (the shipped VAE and flow model,
+#    config/stage_a_inference.yaml with the variant's sampler fields replaced);
+# 3. runs each through config/eval_ours.yaml (ours on the full preset's 40 views; resumes)
+#    and pairs it with the reference (the shipped settings) by `physgen compare`;
+# 4. `physgen bench stage-a` on each (GFLOP per run, peak-normalised) into runs/study_cost/.
+# Read runs/study_cost/summary.md: a variant passes when CD and Voxel-IoU are not worse
+# beyond the per-view noise (no "*" against it) at ≤ 100 GFLOP.
+set -u
+cd "$(dirname "$0")/.."; source .venv/bin/activate
+export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1}
+STAGE=physgen_ros/weights/stage_a
+OUT=runs/study_cost
+mkdir -p $OUT
+log() { echo "[study_cost $(date +%H:%M:%S)] $*"; }
+
+physgen train distill --config config/train_guidance_decoder.yaml > $OUT/distill.log 2>&1 || {
+  log "distillation stopped (exit $?): see $OUT/distill.log"; exit 1; }
+
+# name: sampler fields (JSON) replacing config/stage_a_inference.yaml's
+declare -A VARIANTS=(
+  [reference]='{}'
+  [euler25_distilled]='{"guidance": {"decoder": "distilled"}}'
+  [euler12_distilled_i2]='{"steps": 12, "guidance": {"decoder": "distilled", "start_step": 5, "interval": 2}}'
+  [heun8_distilled_i2]='{"steps": 8, "solver": "heun", "guidance": {"decoder": "distilled", "start_step": 3, "interval": 2}}'
+  [heun6_distilled_i1]='{"steps": 6, "solver": "heun", "guidance": {"decoder": "distilled", "start_step": 2, "interval": 1}}'
+)
+for name in reference euler25_distilled euler12_distilled_i2 heun8_distilled_i2 heun6_distilled_i1; do
+  python - "$name" "${VARIANTS[$name]}" "$OUT/$name.yaml" <<'EOF'
+import json, sys, yaml
+name, patch, out = sys.argv[1], json.loads(sys.argv[2]), sys.argv[3]
+cfg = yaml.safe_load(open("config/stage_a_inference.yaml"))
+for key, value in patch.items():
+    if isinstance(value, dict):
+        cfg["sampler"][key].update(value)
+    else:
+        cfg["sampler"][key] = value
+yaml.safe_dump(cfg, open(out, "w"))
+EOF
+  physgen train ship --vae $STAGE/vae --flow $STAGE/flow --out $OUT/stage_a_$name \
+    --inference $OUT/$name.yaml --guidance-decoder runs/guidance_decoder/model > /dev/null || exit 1
+  physgen eval --config config/eval_ours.yaml --checkpoint $OUT/stage_a_$name \
+    --out $OUT/eval_$name > $OUT/eval_$name.log 2>&1 || { log "eval $name failed"; exit 1; }
+  physgen bench stage-a --checkpoint $OUT/stage_a_$name --repeats 1 > $OUT/bench_$name.json \
+    2> $OUT/bench_$name.log || log "bench $name failed"
+  log "$name done"
+done
+{
+  for name in euler25_distilled euler12_distilled_i2 heun8_distilled_i2 heun6_distilled_i1; do
+    echo "## $name ($(python -c "import json; b = json.load(open('$OUT/bench_$name.json')); print(round(b.get('gflop_per_run', float('nan')), 1), 'GFLOP')" 2>/dev/null))"
+    physgen compare $OUT/eval_reference $OUT/eval_$name
+  done
+} > $OUT/summary.md
+log "done: $OUT/summary.md"
