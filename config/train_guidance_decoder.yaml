@@ -18,7 +18,8 @@ band: 0.3              # 3× the saturation τ of L_NI: the band the energies re
 data:
   train: [datasets/grasp_train_s6.latents]
   val: [datasets/grasp_val.latents]
-  batch_size: 8
+  batch_size: 4        # a step at batch 8 costs ~250 GFLOP (teacher 131, student 120):
+                       # 20.7 s with a third of a core in session 8, ~5 s alone
   workers: 1
   val_examples: 48
 optim:
@@ -28,7 +29,7 @@ optim:
   grad_clip: 1.0
   ema_decay: 0.999
 schedule:
-  steps: 3000
+  steps: 2000
   warmup: 100
   decay: cosine
   min_lr_ratio: 0.1
