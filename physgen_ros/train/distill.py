@@ -199,6 +199,47 @@ class DistillObjective(nn.Module):
         return loss, terms
 
 
+def gradient_agreement(
+    student: Decoder,
+    teacher: Decoder,
+    z: torch.Tensor,
+    hand_sdf: torch.Tensor,
+    contacts: torch.Tensor,
+    lambda_ni: float = 10.0,
+    lambda_c: float = 1.0,
+    tau: float = 0.1,
+) -> dict[str, float]:
+    """How well the student stands in for the teacher in the guidance: per sample, the
+    energy E = λ_NI L_NI + λ_C L_C of both decodes of ``z`` and the cosine between their
+    ∇_z E (the guidance normalises the gradient, so its direction is what steers).
+
+    ``z`` ``(N, C, r, r, r)``; ``hand_sdf``, ``contacts`` ``(N, 1, R, R, R)``. Returns means
+    over the samples whose teacher gradient is not zero: ``cosine``, ``energy_teacher``,
+    ``energy_student`` and ``n``.
+    """
+    from physgen_ros.inference.physics import decoded_physics_terms
+
+    grads, energies = [], []
+    for decoder in (teacher, student):
+        x = z.detach().clone().requires_grad_(True)
+        with torch.enable_grad():
+            ni, c = decoded_physics_terms(decoder, x, hand_sdf, contacts, tau, region=True)
+            energy = lambda_ni * ni + lambda_c * c
+            if energy.requires_grad:
+                energy.sum().backward()
+        grads.append(torch.zeros_like(z) if x.grad is None else x.grad.flatten(1))
+        energies.append(energy.detach())
+    g_t, g_s = grads
+    keep = g_t.flatten(1).norm(dim=1) > 0
+    cos = torch.nn.functional.cosine_similarity(g_t.flatten(1), g_s.flatten(1), dim=1)
+    n = int(keep.sum())
+    if n == 0:
+        return {"cosine": float("nan"), "energy_teacher": float("nan"),
+                "energy_student": float("nan"), "n": 0}
+    return {"cosine": float(cos[keep].mean()), "energy_teacher": float(energies[0][keep].mean()),
+            "energy_student": float(energies[1][keep].mean()), "n": n}
+
+
 def load_teacher(path: str | Path) -> tuple[StructureVAE, str]:
     """The frozen teacher VAE and its weights sha256 (recorded in the student's checkpoint)."""
     vae, _ = load_checkpoint(path, expected_kind="structure_vae")
@@ -252,6 +293,7 @@ __all__ = [
     "StudentSpec",
     "band_l1",
     "channel_std",
+    "gradient_agreement",
     "load_distill_config",
     "main",
     "train_distill",

@@ -103,3 +103,26 @@ def test_band_l1_closed_form():
     # inside the band: |p − t|; beyond: the distance to the band's edge on t's side, if short
     expected = torch.tensor([0.05, 0.3, 0.0, 1.3, 0.2, 0.0, 0.3]).mean()
     assert float(band_l1(pred, target, 0.3)) == pytest.approx(float(expected))
+
+
+def test_gradient_agreement_is_one_for_the_teacher_itself():
+    import numpy as np
+
+    from physgen_ros.geometry.grid import voxel_centers
+    from physgen_ros.train.distill import gradient_agreement
+
+    teacher = _teacher().decoder.requires_grad_(False)
+    with torch.no_grad():
+        teacher.out.bias -= teacher(torch.zeros(1, 8, 4, 4, 4)).median()  # both signs
+    pts = torch.from_numpy(voxel_centers(16).astype(np.float32))
+    hand = (torch.linalg.norm(pts - torch.tensor([0.3, 0.0, 0.0]), dim=-1) - 0.5)[None, None]
+    contacts = torch.zeros(1, 1, 16, 16, 16)
+    contacts[0, 0, 8, 8, 2:5] = 1
+    z = torch.randn(3, 8, 4, 4, 4, generator=torch.Generator().manual_seed(0))
+    hand, contacts = hand.expand(3, -1, -1, -1, -1), contacts.expand(3, -1, -1, -1, -1)
+    same = gradient_agreement(teacher, teacher, z, hand, contacts)
+    assert same["n"] == 3 and same["cosine"] == pytest.approx(1.0, abs=1e-5)
+    assert same["energy_student"] == pytest.approx(same["energy_teacher"])
+    other = Decoder(teacher.cfg)  # an untrained student: its gradients point elsewhere
+    diff = gradient_agreement(other, teacher, z, hand, contacts)
+    assert diff["cosine"] < 0.9
