@@ -18,6 +18,7 @@ The paper decodes the full grid; ``GuidanceConfig.region_decode = False`` (sampl
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import torch
@@ -43,7 +44,7 @@ class Box:
 
     @property
     def volume(self) -> int:
-        return int(torch.tensor([h - lo for lo, h in zip(self.lo, self.hi, strict=True)]).prod())
+        return math.prod(h - lo for lo, h in zip(self.lo, self.hi, strict=True))
 
     def dilate(self, r: int, res: int) -> Box:
         return Box(tuple(max(0, v - r) for v in self.lo), tuple(min(res, v + r) for v in self.hi))
