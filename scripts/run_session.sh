@@ -72,6 +72,12 @@ while :; do
   restarting=0
   while kill -0 $TRAIN 2>/dev/null; do
     sleep 60
+    # keep the latents current while the trainer runs (session 9: a restart that had to
+    # encode 62 shards first left the trainer idle ~15 min), so a restart only waits for
+    # the last few; the trainer reads only what it indexed at its start
+    if [ $restarting = 0 ] && [ $(( $(objects) - $(latents) )) -ge 10 ]; then
+      physgen train encode --config $CFG >> runs/encode_warm.log 2>&1 || log "encode failed"
+    fi
     if [ $restarting = 0 ] && [ "$(objects)" -ge $((seen + RESTART_EVERY)) ]; then
       log "$(objects) objects: restarting the trainer on them"
       kill -TERM $TRAIN; restarting=1

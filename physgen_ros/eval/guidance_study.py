@@ -35,7 +35,8 @@ from physgen_ros.inference.sampler import SamplerConfig
 def parse_setting(spec: str, base: SamplerConfig) -> tuple[str, SamplerConfig]:
     """``name=key:value,key:value`` → (name, base with guidance fields replaced).
 
-    Keys are GuidanceConfig fields, or ``steps``; ``refine:1`` turns hand refinement on.
+    Keys are GuidanceConfig fields, or the sampler's ``steps`` and ``solver`` (``euler`` or
+    ``heun``); ``refine:1`` turns hand refinement on; ``decoder`` takes ``full|distilled``.
     """
     name, _, body = spec.partition("=")
     if not name or not body:
@@ -45,6 +46,10 @@ def parse_setting(spec: str, base: SamplerConfig) -> tuple[str, SamplerConfig]:
         key, _, value = item.partition(":")
         if key == "steps":
             sampler["steps"] = int(value)
+        elif key == "solver":
+            sampler["solver"] = value
+        elif key == "decoder":
+            guidance["decoder"] = value
         elif key == "refine":
             sampler["refine"] = replace(base.refine, enabled=bool(int(value)))
         elif key in ("start_step", "interval"):

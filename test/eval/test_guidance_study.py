@@ -19,7 +19,9 @@ def test_parse_setting_replaces_guidance_fields():
     assert cfg.guidance.start_step == 15 and cfg.guidance.interval == 2
     assert cfg.guidance.eta == pytest.approx(0.03) and cfg.refine.enabled and cfg.steps == 12
     assert cfg.guidance.rho == base.guidance.rho  # untouched fields keep the base's
-    for bad in ("noequals", "x=", "x=bogus:1"):
+    _, heun = parse_setting("h=solver:heun,steps:8,decoder:distilled", base)
+    assert heun.solver == "heun" and heun.steps == 8 and heun.guidance.decoder == "distilled"
+    for bad in ("noequals", "x=", "x=bogus:1", "x=solver:rk4", "x=decoder:tiny"):
         with pytest.raises((ValueError, TypeError)):
             parse_setting(bad, base)
 
