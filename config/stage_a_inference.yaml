@@ -11,13 +11,21 @@ sampler:
   precision: auto        # bf16 only where measured faster on this CPU (models/precision.py)
   guidance:
     enabled: true
-    lambda_ni: 10.0      # session 3: 1.0 → 10.0 cut interpenetration 31 % on the 40 views of
-                         # config/eval_full.yaml, CD / IoU / residual no worse (docs/results.md)
+    lambda_ni: 30.0      # session 9, re-tuned on the lifted model (issue 14): λ_NI 30 and
+                         # start_step 6 on 6 grasp_val views (seed-1 objects, never the test
+                         # views; docs/training.md), then paired on the 40 views of
+                         # config/eval_ours.yaml against λ_NI 10 / start 10: interpenetration
+                         # 2.75 → 0.93 cm³, contact residual 3.10 → 2.28 mm, Voxel-IoU +0.010,
+                         # CD −0.0003 (docs/results.md, "Session 9"). Session 3: 1 → 10.
+                         # The direction of g is normalised, so only λ_NI : λ_C matters here.
     lambda_c: 1.0
     beta: 0.5
     eta: 0.1             # tuned on 5 held-out grasps (runs/guidance_study2.json, docs/training.md):
     rho: 0.5             # eta 0.01 / rho 0.1 barely moved the energy (0.196 → 0.148)
-    start_step: 10       # early estimates are too noisy to steer (supplementary)
+    start_step: 6        # early estimates are too noisy to steer (supplementary); 10 until
+                         # session 9. On the 6 views, interpenetration 7.56 cm³ → 4.11 with
+                         # λ_NI 30 alone, → 6.05 with start 6 alone, → 2.69 with both (19 of
+                         # 25 steps guided: 7 fresh gradients instead of 5)
     interval: 3          # a fresh gradient every 3rd guided step (see sampler.py)
     normalize: true
     project_contact: true

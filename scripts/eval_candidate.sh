@@ -9,9 +9,13 @@
 #      two --shard processes each; the shipped model's run is reused if it is complete;
 #   5. the paired tables: candidate against shipped, and each against the baseline.
 # Everything lands in runs/; the decision to ship is made by hand from runs/candidate.md.
+# SHIPPED_OURS: the run whose `ours` records are the shipped model's under the shipped
+# inference defaults, when only those were rerun (session 9: the guidance re-tune,
+# runs/guidance9/eval_ni30_early); default runs/eval_shipped.
 set -u
 cd "$(dirname "$0")/.."; source .venv/bin/activate
 RUN=${1:-runs/flow_finetune_lifted_warm}
+SHIPPED_OURS=${SHIPPED_OURS:-runs/eval_shipped}
 CFG=config/train_flow_finetune_lifted_warm.yaml
 SHIPPED=physgen_ros/weights/stage_a
 export OMP_NUM_THREADS=1
@@ -47,7 +51,7 @@ evaluate() {  # $1: out folder, $2: Stage A folder
 [ -f runs/eval_shipped/records.json ] || evaluate runs/eval_shipped $SHIPPED
 evaluate runs/eval_candidate runs/stage_a_candidate
 {
-  physgen compare runs/eval_shipped runs/eval_candidate
+  physgen compare $SHIPPED_OURS:ours runs/eval_candidate:ours
   physgen compare runs/eval_shipped:ours_no_guidance runs/eval_candidate:ours_no_guidance
   physgen compare runs/eval_candidate:baseline runs/eval_candidate:ours
   physgen compare runs/eval_candidate:baseline runs/eval_candidate:ours_no_guidance
