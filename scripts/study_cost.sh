@@ -22,13 +22,14 @@ log() { echo "[study_cost $(date +%H:%M:%S)] $*"; }
 physgen train distill --config config/train_guidance_decoder.yaml > $OUT/distill.log 2>&1 || {
   log "distillation stopped (exit $?): see $OUT/distill.log"; exit 1; }
 
-# name: sampler fields (JSON) replacing config/stage_a_inference.yaml's
+# name: sampler fields (JSON) replacing config/stage_a_inference.yaml's. The guidance starts
+# at the same fraction of the schedule as the defaults' (start 6 of 25 since session 9)
 declare -A VARIANTS=(
   [reference]='{}'
   [euler25_distilled]='{"guidance": {"decoder": "distilled"}}'
-  [euler12_distilled_i2]='{"steps": 12, "guidance": {"decoder": "distilled", "start_step": 5, "interval": 2}}'
-  [heun8_distilled_i2]='{"steps": 8, "solver": "heun", "guidance": {"decoder": "distilled", "start_step": 3, "interval": 2}}'
-  [heun6_distilled_i1]='{"steps": 6, "solver": "heun", "guidance": {"decoder": "distilled", "start_step": 2, "interval": 1}}'
+  [euler12_distilled_i2]='{"steps": 12, "guidance": {"decoder": "distilled", "start_step": 3, "interval": 2}}'
+  [heun8_distilled_i2]='{"steps": 8, "solver": "heun", "guidance": {"decoder": "distilled", "start_step": 2, "interval": 2}}'
+  [heun6_distilled_i1]='{"steps": 6, "solver": "heun", "guidance": {"decoder": "distilled", "start_step": 1, "interval": 1}}'
 )
 for name in reference euler25_distilled euler12_distilled_i2 heun8_distilled_i2 heun6_distilled_i1; do
   python - "$name" "${VARIANTS[$name]}" "$OUT/$name.yaml" <<'EOF'
