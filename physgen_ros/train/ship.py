@@ -84,6 +84,10 @@ def assemble_stage_a(
                              f"{teacher}, not from {vae_dir} ({vae_id['sha256']})")
         if guide.cfg.latent_channels != vae.cfg.latent_channels:
             raise ValueError(f"{guidance_decoder} does not fit {vae_dir} (latent channels)")
+    # Assembled beside `out` and swapped in at the end: the inputs may live inside `out` (the
+    # documented command ships into physgen_ros/weights/stage_a with that folder's own VAE;
+    # session 10 lost it to an rmtree that ran before the copy).
+    final, out = out, out.parent / f".{out.name}.shipping"
     if out.exists():
         shutil.rmtree(out)
     out.mkdir(parents=True)
@@ -99,4 +103,7 @@ def assemble_stage_a(
         "vae_encoder_sha256": vae_id["encoder_sha256"],
     }
     (out / STAGE_A_FILE).write_text(json.dumps(meta, indent=2))
+    if final.exists():
+        shutil.rmtree(final)
+    out.rename(final)
     return meta

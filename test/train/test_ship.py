@@ -75,3 +75,22 @@ def test_ship_takes_a_vae_whose_decoder_alone_changed(runs, capsys):
     assert main(argv) == 0
     meta = json.loads((out / "stage_a.json").read_text())
     assert meta["vae_encoder_sha256"] and Reconstructor.from_checkpoint(out) is not None
+
+
+def test_ship_into_the_folder_that_holds_its_vae(runs, capsys):
+    """The documented re-ship: --vae inside --out (the shipped folder's own VAE) is kept."""
+    tmp, vae_dir, flow_dir = runs
+    out = tmp / "stage_a"
+    argv = ["train", "ship", "--vae", str(vae_dir), "--flow", str(flow_dir), "--out", str(out)]
+    assert main(argv) == 0
+    vae_bytes = (out / "vae" / "model.safetensors").read_bytes()
+    torch.manual_seed(2)
+    newer = save_checkpoint(tmp / "flow_run2" / "model", FlowTransformer(flow_tiny()))
+    argv = ["train", "ship", "--vae", str(out / "vae"), "--flow", str(newer), "--out", str(out)]
+    assert main(argv) == 0
+    assert (out / "vae" / "model.safetensors").read_bytes() == vae_bytes
+    assert (out / "flow" / "model.safetensors").read_bytes() == (
+        newer / "model.safetensors"
+    ).read_bytes()
+    assert not (tmp / ".stage_a.shipping").exists()
+    Reconstructor.from_checkpoint(out)
