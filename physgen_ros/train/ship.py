@@ -85,16 +85,15 @@ def assemble_stage_a(
         if guide.cfg.latent_channels != vae.cfg.latent_channels:
             raise ValueError(f"{guidance_decoder} does not fit {vae_dir} (latent channels)")
     # Assembled beside `out` and swapped in at the end: the inputs may live inside `out` (the
-    # documented command ships into physgen_ros/weights/stage_a with that folder's own VAE;
-    # session 10 lost it to an rmtree that ran before the copy).
-    final, out = out, out.parent / f".{out.name}.shipping"
-    if out.exists():
-        shutil.rmtree(out)
-    out.mkdir(parents=True)
-    shutil.copytree(vae_dir, out / "vae")
-    shutil.copytree(flow_dir, out / "flow")
+    # documented re-ship into physgen_ros/weights/stage_a reads that folder's own VAE).
+    staging = out.parent / f".{out.name}.shipping"
+    if staging.exists():
+        shutil.rmtree(staging)
+    staging.mkdir(parents=True)
+    shutil.copytree(vae_dir, staging / "vae")
+    shutil.copytree(flow_dir, staging / "flow")
     if guidance_decoder is not None:
-        shutil.copytree(guidance_decoder, out / "guidance_decoder")
+        shutil.copytree(guidance_decoder, staging / "guidance_decoder")
     meta = {
         "hand": hand,
         **(inference or {}),
@@ -102,8 +101,8 @@ def assemble_stage_a(
         "vae_sha256": vae_id["sha256"],
         "vae_encoder_sha256": vae_id["encoder_sha256"],
     }
-    (out / STAGE_A_FILE).write_text(json.dumps(meta, indent=2))
-    if final.exists():
-        shutil.rmtree(final)
-    out.rename(final)
+    (staging / STAGE_A_FILE).write_text(json.dumps(meta, indent=2))
+    if out.exists():
+        shutil.rmtree(out)
+    staging.rename(out)
     return meta
