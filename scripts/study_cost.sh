@@ -1,16 +1,22 @@
 #!/usr/bin/env bash
-# Issue 15's quality study, as one resumable command (prepared in session 8, not yet run):
+# Issue 15's quality study, as one resumable command (prepared in session 8; session 11:
+# reuses an existing reference run, runs the variants cheapest first, and can be split):
 #   nohup scripts/study_cost.sh > runs/study_cost.log 2>&1 &
+#   REFERENCE=runs/eval_shipped VARIANTS="heun6_distilled_i1 heun8_distilled_i2" scripts/study_cost.sh
 # 1. distils the guidance decoder (config/train_guidance_decoder.yaml; needs the grasp latents
 #    of datasets/grasp_train_s6.latents and datasets/grasp_val.latents, scripts/run_session.sh
-#    makes them; resumes);
+#    makes them; resumes, and returns at once when its steps are done);
 # 2. assembles one Stage A folder per sampler variant below (the shipped VAE and flow model,
 #    config/stage_a_inference.yaml with the variant's sampler fields replaced);
 # 3. runs each through config/eval_ours.yaml (ours on the full preset's 40 views; resumes)
-#    and pairs it with the reference (the shipped settings) by `physgen compare`;
+#    and pairs it with the reference (the shipped settings) by `physgen compare`. REFERENCE:
+#    an existing evaluation of the shipped Stage A folder on those views with its own
+#    settings (its `ours` rows; e.g. the full preset's run of the shipped model: the
+#    evaluation is deterministic, session 10), instead of running `reference` again;
 # 4. `physgen bench stage-a` on each (GFLOP per run, peak-normalised) into runs/study_cost/.
 # Read runs/study_cost/summary.md: a variant passes when CD and Voxel-IoU are not worse
-# beyond the per-view noise (no "*" against it) at ≤ 100 GFLOP.
+# beyond the per-view noise (no "*" against it) at ≤ 100 GFLOP. Two processes with disjoint
+# VARIANTS use the two cores; the last one to finish writes the whole summary.
 set -u
 cd "$(dirname "$0")/.."; source .venv/bin/activate
 export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1}
@@ -19,20 +25,24 @@ OUT=runs/study_cost
 mkdir -p $OUT
 log() { echo "[study_cost $(date +%H:%M:%S)] $*"; }
 
-physgen train distill --config config/train_guidance_decoder.yaml > $OUT/distill.log 2>&1 || {
+physgen train distill --config config/train_guidance_decoder.yaml >> $OUT/distill.log 2>&1 || {
   log "distillation stopped (exit $?): see $OUT/distill.log"; exit 1; }
 
 # name: sampler fields (JSON) replacing config/stage_a_inference.yaml's. The guidance starts
 # at the same fraction of the schedule as the defaults' (start 6 of 25 since session 9)
-declare -A VARIANTS=(
+declare -A PATCH=(
   [reference]='{}'
   [euler25_distilled]='{"guidance": {"decoder": "distilled"}}'
   [euler12_distilled_i2]='{"steps": 12, "guidance": {"decoder": "distilled", "start_step": 3, "interval": 2}}'
   [heun8_distilled_i2]='{"steps": 8, "solver": "heun", "guidance": {"decoder": "distilled", "start_step": 2, "interval": 2}}'
   [heun6_distilled_i1]='{"steps": 6, "solver": "heun", "guidance": {"decoder": "distilled", "start_step": 1, "interval": 1}}'
 )
-for name in reference euler25_distilled euler12_distilled_i2 heun8_distilled_i2 heun6_distilled_i1; do
-  python - "$name" "${VARIANTS[$name]}" "$OUT/$name.yaml" <<'EOF'
+ALL="heun6_distilled_i1 heun8_distilled_i2 euler12_distilled_i2 euler25_distilled"  # cheapest first
+REFERENCE=${REFERENCE:-}
+if [ -z "$REFERENCE" ]; then REFERENCE=$OUT/eval_reference; DEFAULT="reference $ALL"; else DEFAULT="$ALL"; fi
+for name in ${VARIANTS:-$DEFAULT}; do
+  [ -n "${PATCH[$name]:-}" ] || { log "unknown variant $name"; exit 2; }
+  python - "$name" "${PATCH[$name]}" "$OUT/$name.yaml" <<'PY'
 import json, sys, yaml
 name, patch, out = sys.argv[1], json.loads(sys.argv[2]), sys.argv[3]
 cfg = yaml.safe_load(open("config/stage_a_inference.yaml"))
@@ -42,7 +52,7 @@ for key, value in patch.items():
     else:
         cfg["sampler"][key] = value
 yaml.safe_dump(cfg, open(out, "w"))
-EOF
+PY
   physgen train ship --vae $STAGE/vae --flow $STAGE/flow --out $OUT/stage_a_$name \
     --inference $OUT/$name.yaml --guidance-decoder runs/guidance_decoder/model > /dev/null || exit 1
   physgen eval --config config/eval_ours.yaml --checkpoint $OUT/stage_a_$name \
@@ -52,9 +62,11 @@ EOF
   log "$name done"
 done
 {
-  for name in euler25_distilled euler12_distilled_i2 heun8_distilled_i2 heun6_distilled_i1; do
+  echo "Reference: $REFERENCE (ours)"
+  for name in $ALL; do
+    [ -f $OUT/eval_$name/records.json ] || continue
     echo "## $name ($(python -c "import json; b = json.load(open('$OUT/bench_$name.json')); print(round(b.get('gflop_per_run', float('nan')), 1), 'GFLOP')" 2>/dev/null))"
-    physgen compare $OUT/eval_reference $OUT/eval_$name
+    physgen compare $REFERENCE $OUT/eval_$name
   done
 } > $OUT/summary.md
 log "done: $OUT/summary.md"
