@@ -78,7 +78,12 @@ while :; do
     if [ $restarting = 0 ] && [ $(( $(objects) - $(latents) )) -ge 10 ]; then
       physgen train encode --config $CFG >> runs/encode_warm.log 2>&1 || log "encode failed"
     fi
-    if [ $restarting = 0 ] && [ "$(objects)" -ge $((seen + RESTART_EVERY)) ]; then
+    # restart on RESTART_EVERY more objects, or once the generators are done and made
+    # anything the trainer has not seen (session 11: the last 15 of a shard would otherwise
+    # wait for the next session)
+    gens_alive=0; for p in "${GENS[@]}"; do kill -0 "$p" 2>/dev/null && gens_alive=1; done
+    if [ $restarting = 0 ] && { [ "$(objects)" -ge $((seen + RESTART_EVERY)) ] ||
+        { [ $gens_alive = 0 ] && [ "$(objects)" -gt "$seen" ]; }; }; then
       log "$(objects) objects: restarting the trainer on them"
       kill -TERM $TRAIN; restarting=1
     fi

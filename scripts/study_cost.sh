@@ -29,15 +29,17 @@ physgen train distill --config config/train_guidance_decoder.yaml >> $OUT/distil
   log "distillation stopped (exit $?): see $OUT/distill.log"; exit 1; }
 
 # name: sampler fields (JSON) replacing config/stage_a_inference.yaml's. The guidance starts
-# at the same fraction of the schedule as the defaults' (start 6 of 25 since session 9)
+# at the same fraction of the schedule as the defaults' (start 6 of 25 since session 9).
+# heun6_distilled_i2 (3 fresh gradients) is the one the ≤ 100 GFLOP budget allows (STATUS)
 declare -A PATCH=(
   [reference]='{}'
   [euler25_distilled]='{"guidance": {"decoder": "distilled"}}'
   [euler12_distilled_i2]='{"steps": 12, "guidance": {"decoder": "distilled", "start_step": 3, "interval": 2}}'
   [heun8_distilled_i2]='{"steps": 8, "solver": "heun", "guidance": {"decoder": "distilled", "start_step": 2, "interval": 2}}'
   [heun6_distilled_i1]='{"steps": 6, "solver": "heun", "guidance": {"decoder": "distilled", "start_step": 1, "interval": 1}}'
+  [heun6_distilled_i2]='{"steps": 6, "solver": "heun", "guidance": {"decoder": "distilled", "start_step": 1, "interval": 2}}'
 )
-ALL="heun6_distilled_i1 heun8_distilled_i2 euler12_distilled_i2 euler25_distilled"  # cheapest first
+ALL="heun6_distilled_i2 heun6_distilled_i1 heun8_distilled_i2 euler12_distilled_i2 euler25_distilled"  # cheapest first
 REFERENCE=${REFERENCE:-}
 if [ -z "$REFERENCE" ]; then REFERENCE=$OUT/eval_reference; DEFAULT="reference $ALL"; else DEFAULT="$ALL"; fi
 for name in ${VARIANTS:-$DEFAULT}; do
