@@ -38,7 +38,7 @@ optim:
   grad_clip: 1.0
   ema_decay: 0.999
 schedule:
-  steps: 1400         # session 11: ~105 min at ~4.5 s a step beside one generator (STATUS); extend when resumed
+  steps: 1000         # session 11: planned 1400, cut to 1000 at step ~740 so the cosine ends before its evaluation (STATUS); extend when resumed
   warmup: 100
   decay: cosine
   min_lr_ratio: 0.1
