@@ -357,7 +357,7 @@ class Reconstructor:
             hand_sdf = self.hand.posed_sdf_numpy(q, placement, camera_T_root)
             contacts = refiner.contacts_moved_m()
 
-        sdf = result.sdf[result.best, 0].numpy()
+        sdf = result.best_sdf()[0].numpy()
         try:
             vertices, faces = sdf_to_mesh(sdf, placement)
         except ValueError as exc:
@@ -376,7 +376,7 @@ class Reconstructor:
             extents=extents,
             interpenetration_cm3=inter,
             contact_residual_mm=residual,
-            energies=result.energy.tolist(),
+            energies=result.ranked_energy.tolist(),
             best=result.best,
             seed=seed + result.best,
             used_touch=used_touch,

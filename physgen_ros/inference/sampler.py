@@ -21,7 +21,14 @@ x̂0 = (1 − σ_min) x_k − s(t_k) v. Choices where the paper is vague (stated
 - Time grid: t from 1 to 0 in N uniform steps, warped by TRELLIS's t' = s t / (1 + (s − 1) t),
   s = 3; CFG (1 + w) v_c − w v_u only for t ∈ [0.5, 1] (TRELLIS).
 - Best-of-K: K seeds run as one batch; each sample's final physics energy (on its decoded
-  final latent) ranks them.
+  final latent) ranks them (``guidance.select = "final"``). Beyond the paper (issue 15: K = 4
+  cost 2.7-3.3x K = 1, all of it linear in K): ``select = "early"`` ranks them by the energy
+  of the first fresh guidance gradient's estimate x̂0, which guidance computes anyway, and
+  only the lowest goes on, so K = 4 costs the K = 1 run plus 3 x (start_step transformer
+  steps + one gradient), ~1.5-1.7x. At K = 1 both are the same run. An early estimate
+  predicts the final energy less well than the final decode does, but the choice is never
+  worse than a seed drawn at random: selection cannot make K > 1 worse in expectation than
+  K = 1. Without guidance (nothing to rank on) every K runs to the end.
 - Cost (beyond the paper): each fresh g_k costs a 64³ decode plus its backward, more than a
   transformer call. ``interval`` = n computes a fresh g_k every n-th guided step and reuses
   the last one in between (θ keeps its momentum update); n = 1 is the paper's scheme.
@@ -72,6 +79,7 @@ from physgen_ros.models.vae import Decoder, StructureVAE
 
 SOLVERS = ("euler", "heun")
 GUIDANCE_DECODERS = ("full", "distilled")
+SELECTIONS = ("final", "early")
 
 
 @dataclass(frozen=True)
@@ -98,8 +106,13 @@ class GuidanceConfig:
     # folder's small guidance decoder (train/distill.py), ~3x fewer FLOPs a fresh gradient;
     # the final mesh always comes from the VAE decoder
     decoder: str = "full"
+    # best-of-K (module docstring): "final" ranks the final decodes (every seed runs to the
+    # end); "early" ranks the first guidance estimate and finishes only the best
+    select: str = "final"
 
     def __post_init__(self) -> None:
+        if self.select not in SELECTIONS:
+            raise ValueError(f"guidance select must be one of {SELECTIONS}, got {self.select!r}")
         if self.decoder not in GUIDANCE_DECODERS:
             raise ValueError(f"guidance decoder must be one of {GUIDANCE_DECODERS}, "
                              f"got {self.decoder!r}")
@@ -181,17 +194,31 @@ def physics_energy(
 
 @dataclass(frozen=True, eq=False)
 class SampleResult:
-    """K sampled latents with their decoded SDFs and the record of the run."""
+    """The sampled latents that ran to the end, their decoded SDFs and the record of the run.
 
-    latents: torch.Tensor  # (K, C, r, r, r)
-    sdf: torch.Tensor  # (K, 1, R, R, R)
-    energy: torch.Tensor  # (K,) final E (NaN without targets)
-    ni: torch.Tensor  # (K,)
-    contact: torch.Tensor  # (K,)
-    best: int  # index of the lowest final energy (0 without targets)
+    Rows of ``latents``, ``sdf``, ``energy``, ``ni`` and ``contact`` are the seeds in ``kept``
+    (all K with ``select = "final"``, the chosen one with ``"early"``).
+    """
+
+    latents: torch.Tensor  # (K', C, r, r, r)
+    sdf: torch.Tensor  # (K', 1, R, R, R)
+    energy: torch.Tensor  # (K',) final E (NaN without targets)
+    ni: torch.Tensor  # (K',)
+    contact: torch.Tensor  # (K',)
+    best: int  # seed index of the chosen sample (0 without targets)
     history: list[dict]  # per guided step: mean E, ‖θ‖/‖v‖
     seconds: float
     refine: dict | None = None  # HandPoseRefiner.report() when a refiner ran
+    kept: tuple[int, ...] = ()  # seed indices of the rows; () means all, in order
+    ranked_energy: torch.Tensor | None = None  # (K,) the energies the choice compared
+
+    def row(self, seed_index: int) -> int:
+        """The row of ``seed_index`` in the tensors above."""
+        return self.kept.index(seed_index) if self.kept else seed_index
+
+    def best_sdf(self) -> torch.Tensor:
+        """``(1, R, R, R)``: the chosen sample's decoded SDF."""
+        return self.sdf[self.row(self.best)]
 
 
 def _rms(x: torch.Tensor) -> torch.Tensor:
@@ -295,6 +322,8 @@ def sample(
     refining = guided and refiner is not None and refiner.cfg.enabled
     guided_steps = max(cfg.steps - g_cfg.start_step, 1)
     g = g_c = energy = None
+    kept: tuple[int, ...] = tuple(range(k))
+    ranked = None  # the K energies an early selection compared
     with torch.no_grad():
         for step in range(cfg.steps):
             t, t_next = float(ts[step]), float(ts[step + 1])
@@ -311,6 +340,17 @@ def sample(
                     g = (1.0 - SIGMA_MIN) * g_e  # chain rule through x̂0 (v held fixed)
                     if g_cfg.normalize:
                         g = g / _rms(g)
+                    if g_cfg.select == "early" and len(kept) > 1:
+                        ranked = energy.clone()
+                        j = int(torch.argmin(energy))
+                        kept = (j,)
+                        one = slice(j, j + 1)
+                        x, v, v_base, theta, g = x[one], v[one], v_base[one], theta[one], g[one]
+                        energy = energy[one]
+                        g_c = None if g_c is None else g_c[one]
+                        sdf_est = None if sdf_est is None else sdf_est[one]
+                        cond_k, uncond_k = _repeat(cond, 1), null_condition(
+                            _repeat(cond, 1), keep_hand=False)
                     if refining:
                         refiner.step(sdf_est, (step - g_cfg.start_step) / guided_steps)
                         targets = replace(
@@ -350,13 +390,17 @@ def sample(
         sdf = sdf.float()
     if targets is not None:
         energy, ni, contact = physics_energy(sdf, targets, g_cfg)
-        best = int(torch.argmin(energy))
+        best = kept[int(torch.argmin(energy))]
+        if ranked is None:
+            ranked = energy
     else:
-        energy = ni = contact = torch.full((k,), float("nan"))
+        energy = ni = contact = torch.full((len(kept),), float("nan"))
         best = 0
+        ranked = energy
     report = refiner.report() if refining else None
     seconds = time.perf_counter() - t0
-    return SampleResult(x, sdf, energy, ni, contact, best, history, seconds, report)
+    return SampleResult(x, sdf, energy, ni, contact, best, history, seconds, report, kept,
+                        ranked)
 
 
 def _repeat(cond: FlowCondition, k: int) -> FlowCondition:

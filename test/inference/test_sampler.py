@@ -60,6 +60,34 @@ def test_same_seed_same_sample_whatever_k(models):
     assert c.best == int(torch.argmin(c.energy)) and c.energy.shape == (2,)
 
 
+def test_early_selection_finishes_the_seed_with_the_lowest_first_estimate(models):
+    """select = early: the K first-gradient energies rank the seeds, the lowest runs on alone
+    and ends exactly where its own K = 1 run ends; final ranks all K at the end."""
+    flow, vae, cond, targets = models
+    g = GuidanceConfig(start_step=2, eta=3e-3, rho=0.05, interval=2, select="early")
+    cfg = SamplerConfig(steps=6, guidance=g)
+    seeds = [11, 12, 13]
+    early = sample(flow, vae, cond, cfg, seeds, targets)
+    alone = [sample(flow, vae, cond, cfg, [s], targets) for s in seeds]
+    first = torch.tensor([a.history[0]["energy"] for a in alone])
+    assert early.ranked_energy.shape == (3,)
+    torch.testing.assert_close(early.ranked_energy, first, rtol=1e-4, atol=1e-7)
+    j = int(torch.argmin(first))
+    assert early.best == j and early.kept == (j,) and early.latents.shape[0] == 1
+    torch.testing.assert_close(early.latents, alone[j].latents, rtol=1e-4, atol=1e-5)
+    torch.testing.assert_close(early.best_sdf(), alone[j].sdf[0], rtol=1e-4, atol=1e-5)
+    final = sample(flow, vae, cond, SamplerConfig(steps=6, guidance=GuidanceConfig(
+        **{**g.__dict__, "select": "final"})), seeds, targets)
+    assert final.kept == (0, 1, 2) and final.latents.shape[0] == 3
+    assert final.best == int(torch.argmin(final.energy))
+    torch.testing.assert_close(final.best_sdf(), final.sdf[final.best], rtol=0, atol=0)
+    # nothing to rank on without targets: every seed runs to the end
+    plain = sample(flow, vae, cond, cfg, seeds, None)
+    assert plain.latents.shape[0] == 3 and plain.best == 0
+    with pytest.raises(ValueError, match="select"):
+        GuidanceConfig(select="middle")
+
+
 def test_region_decode_samples_what_the_full_decode_does(models):
     """Guidance through the box decode (the default) follows the paper's full-decode path."""
     flow, vae, cond, targets = models
@@ -85,8 +113,11 @@ def test_a_distilled_decoder_guides_and_only_when_given(models):
     guide = Decoder(vae.cfg)
     guide.load_state_dict(vae.decoder.state_dict())
     g = GuidanceConfig(start_step=1, eta=3e-3, rho=0.05, interval=2)
-    full = sample(flow, vae, cond, SamplerConfig(steps=4, guidance=g), [5], targets)
-    cfg = SamplerConfig(steps=4, guidance=GuidanceConfig(**{**g.__dict__, "decoder": "distilled"}))
+    # fp32: the check below decodes in fp32 (auto is bf16 on a bf16 CPU)
+    full = sample(flow, vae, cond, SamplerConfig(steps=4, guidance=g, precision="fp32"), [5],
+                  targets)
+    cfg = SamplerConfig(steps=4, precision="fp32",
+                        guidance=GuidanceConfig(**{**g.__dict__, "decoder": "distilled"}))
     same = sample(flow, vae, cond, cfg, [5], targets, guide=guide)
     torch.testing.assert_close(same.latents, full.latents, rtol=0, atol=0)
     with torch.no_grad():
