@@ -29,6 +29,9 @@ sampler:
     interval: 3          # a fresh gradient every 3rd guided step (see sampler.py)
     normalize: true
     project_contact: true
+    select: early        # session 12 (issue 15): best-of-K ranks the first guidance estimate and
+                         # finishes only the best seed (sampler.py): K = 4 1.62x K = 1 instead of
+                         # 3.25x (bench, bf16, contended); K = 1 (the default) is the same run
   refine:
     enabled: false       # hand-pose refinement (hand_refine.py); on for real robots with
     max_translation_m: 0.01   # uncalibrated hand-eye error
