@@ -93,6 +93,11 @@ class DistillConfig:
     # filled in by the run from the teacher's checkpoint (not set by hand): the student fits
     # this VAE's decoder only, and `physgen train ship` checks it against the shipped VAE
     teacher_sha256: str | None = None
+    # a guidance decoder (an ``sdf_decoder`` folder, e.g. a Stage A folder's guidance_decoder/)
+    # whose weights start the student; a run in out/ still resumes from its own state. Why:
+    # runs/ does not survive between sessions here (sessions 9-11 lost this run at 1217, ~580
+    # and ~760 steps), so each session's piece is shipped and the next one starts from it
+    init_from: str | None = None
     latent_keys: tuple[str, ...] = ("object_latent",)
     noise_std: float = 0.5
     band: float = 0.3
@@ -246,6 +251,19 @@ def load_teacher(path: str | Path) -> tuple[StructureVAE, str]:
     return vae.requires_grad_(False), read_checkpoint_config(path)["weights"]["sha256"]
 
 
+def _init_student(student: Decoder, path: str | Path, teacher_sha: str) -> None:
+    """Load ``path``'s weights into ``student``: the same widths and the same teacher only."""
+    init, info = load_checkpoint(path, expected_kind="sdf_decoder")
+    recorded = (info.get("train_config") or {}).get("teacher_sha256")
+    if recorded != teacher_sha:
+        raise ValueError(f"init_from {path}: distilled from the VAE with weights sha256 "
+                         f"{recorded}, not from this run's teacher ({teacher_sha})")
+    try:
+        student.load_state_dict(init.state_dict())
+    except RuntimeError as exc:  # other widths or blocks
+        raise ValueError(f"init_from {path}: its decoder does not match model: ({exc})") from exc
+
+
 def train_distill(cfg: DistillConfig, dist_info: DistInfo) -> tuple[FitResult, dict]:
     """Steps of :func:`main`, for callers that want the trained modules back."""
     seed_everything(cfg.seed)
@@ -264,6 +282,8 @@ def train_distill(cfg: DistillConfig, dist_info: DistInfo) -> tuple[FitResult, d
         if isinstance(module, ResBlock3d):
             nn.init.zeros_(module.conv2.weight)
             nn.init.zeros_(module.conv2.bias)
+    if cfg.init_from is not None:
+        _init_student(student, cfg.init_from, teacher_sha)
     if not cfg.data.train:
         raise ValueError("data.train: give at least one latent folder")
     train_set = LatentExamples(cfg.data.train, cfg.latent_keys)

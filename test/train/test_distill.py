@@ -39,7 +39,8 @@ def _cfg(tmp_path, teacher_dir, *overrides):
             "data.batch_size=4", "data.val_examples=4",
             "model.channels=[4,8,8]", "model.blocks=[0,1,1]", "model.middle_blocks=1",
             "optim.lr=3e-3", "optim.ema_decay=0.5", "schedule.warmup=0",
-            "schedule.log_every=5", "schedule.save_every=0", "schedule.val_every=0"]
+            "schedule.log_every=5", "schedule.save_every=0", "schedule.val_every=0",
+            "precision=fp32"]  # the same arithmetic on every CPU (auto is bf16 on some)
     return load_config(DistillConfig, None, [*base, *overrides])
 
 
@@ -93,6 +94,35 @@ def test_a_resumed_run_refuses_another_teacher(tmp_path):
     save_checkpoint(tmp_path / "teacher", _teacher(seed=1))  # same path, other weights
     with pytest.raises(ValueError, match="not the VAE this run was started with"):
         main(_cfg(tmp_path, teacher_dir, "schedule.steps=4"))
+
+
+def test_init_from_starts_the_student_from_a_shipped_one(tmp_path):
+    """init_from: the student starts as the given guidance decoder (a session's shipped
+    piece); another teacher's or another width's decoder is refused."""
+    teacher_dir = save_checkpoint(tmp_path / "teacher", _teacher())
+    main(_cfg(tmp_path, teacher_dir, "schedule.steps=20"))
+    first, _ = load_checkpoint(tmp_path / "student" / "model", expected_kind="sdf_decoder")
+    # lr 1e-12: the one step changes nothing measurable, so the export is the starting weights
+    cfg = _cfg(tmp_path, teacher_dir, f"out={tmp_path / 'next'}", "schedule.steps=1",
+               "optim.lr=1e-12", f"init_from={tmp_path / 'student' / 'model'}")
+    main(cfg)
+    second, _ = load_checkpoint(tmp_path / "next" / "model", expected_kind="sdf_decoder")
+    for (name, a), b in zip(first.state_dict().items(), second.state_dict().values(),
+                            strict=True):
+        torch.testing.assert_close(a, b, rtol=0, atol=1e-9, msg=name)
+    fresh = _cfg(tmp_path, teacher_dir, f"out={tmp_path / 'fresh'}", "schedule.steps=1",
+                 "optim.lr=1e-12")
+    main(fresh)
+    third, _ = load_checkpoint(tmp_path / "fresh" / "model", expected_kind="sdf_decoder")
+    assert not all(torch.equal(a, b) for a, b in zip(first.state_dict().values(),
+                                                      third.state_dict().values(), strict=True))
+    other = save_checkpoint(tmp_path / "other", _teacher(seed=1))
+    with pytest.raises(ValueError, match=r"init_from .* distilled from the VAE"):
+        main(_cfg(tmp_path, other, f"out={tmp_path / 'o1'}", "schedule.steps=1",
+                  f"init_from={tmp_path / 'student' / 'model'}"))
+    with pytest.raises(ValueError, match="does not match model"):
+        main(_cfg(tmp_path, teacher_dir, f"out={tmp_path / 'o2'}", "schedule.steps=1",
+                  "model.channels=[4,8,16]", f"init_from={tmp_path / 'student' / 'model'}"))
 
 
 def test_band_l1_closed_form():
