@@ -11,6 +11,7 @@ from physgen_ros.geometry.camera import Intrinsics
 from physgen_ros.geometry.grid import GridPlacement
 from physgen_ros.geometry.lifted import lifted_evidence
 from physgen_ros.models.checkpoint import load_checkpoint, save_checkpoint
+from physgen_ros.models.precision import autocast, resolve_precision
 from physgen_ros.models.vae import StructureVAE, VAEConfig
 from physgen_ros.train.config import load_config
 from physgen_ros.train.flow import (
@@ -146,8 +147,9 @@ def test_latents_are_posterior_means_and_resume(world):
     assert arrays["object_latent"].dtype == np.float16
     src = ShardedDataset(world["grasp"])[1][0]["object_sdf"].astype(np.float32)
     x = torch.nn.functional.avg_pool3d(torch.from_numpy(src)[None, None], 4)  # 64³ → 16³
-    with torch.no_grad():
-        want = vae.encode(x, sample=False)[1][0].numpy()
+    # in the precision the encoder ran in (auto: bf16 on a CPU that does bf16 faster)
+    with torch.no_grad(), autocast(resolve_precision("auto", x.device), x.device):
+        want = vae.encode(x, sample=False)[1][0].float().numpy()
     assert arrays["object_latent"].shape == (8, 4, 4, 4)
     np.testing.assert_allclose(
         arrays["object_latent"].astype(np.float32), want, rtol=2e-3, atol=2e-3
