@@ -29,7 +29,7 @@ optim:
   grad_clip: 1.0
   ema_decay: 0.999
 schedule:
-  steps: 1500         # session 11: 2000 planned; cut to 1500 at step ~760 (resumed) to leave time for the study
+  steps: 1300         # session 12: cut from 1500 to fit the session (1.9 s a step beside the trainer, bf16); init_from the shipped piece next time (STATUS)
   warmup: 100
   decay: cosine
   min_lr_ratio: 0.1
