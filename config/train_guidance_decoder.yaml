@@ -6,12 +6,14 @@
 #   (the same command resumes; SIGTERM saves the step in flight)
 # Then: physgen train ship ... --guidance-decoder runs/guidance_decoder/model, and the paired
 # evaluation of guidance.decoder: distilled against full (docs/STATUS.md) decides.
-out: runs/guidance_decoder
+out: runs/guidance_decoder_next   # session 13 on: the piece after the shipped one
 seed: 0
 device: auto
 resume: true
 precision: auto
 teacher: physgen_ros/weights/stage_a/vae
+# session 12 shipped its 1079-step student; each session goes on from the shipped one
+init_from: physgen_ros/weights/stage_a/guidance_decoder
 latent_keys: [object_latent]
 noise_std: 0.5
 band: 0.3              # 3× the saturation τ of L_NI: the band the energies read
@@ -23,13 +25,13 @@ data:
   workers: 1
   val_examples: 48
 optim:
-  lr: 1.0e-3
+  lr: 3.0e-4          # a continuation (session 12 ended at lr 1.9e-4 of a 1e-3 cosine)
   betas: [0.9, 0.999]
   weight_decay: 0.0
   grad_clip: 1.0
   ema_decay: 0.999
 schedule:
-  steps: 1300         # session 12: cut from 1500 to fit the session (1.9 s a step beside the trainer, bf16); init_from the shipped piece next time (STATUS)
+  steps: 1000         # session 13: the next piece (1.7-1.9 s a step beside the trainer in bf16)
   warmup: 100
   decay: cosine
   min_lr_ratio: 0.1

@@ -56,7 +56,7 @@ for key, value in patch.items():
 yaml.safe_dump(cfg, open(out, "w"))
 PY
   physgen train ship --vae $STAGE/vae --flow $STAGE/flow --out $OUT/stage_a_$name \
-    --inference $OUT/$name.yaml --guidance-decoder runs/guidance_decoder/model > /dev/null || exit 1
+    --inference $OUT/$name.yaml --guidance-decoder ${GUIDE:-runs/guidance_decoder_next/model} > /dev/null || exit 1
   physgen eval --config config/eval_ours.yaml --checkpoint $OUT/stage_a_$name \
     --out $OUT/eval_$name > $OUT/eval_$name.log 2>&1 || { log "eval $name failed"; exit 1; }
   physgen bench stage-a --checkpoint $OUT/stage_a_$name --repeats 1 > $OUT/bench_$name.json \
