@@ -209,12 +209,12 @@ class SampleResult:
     history: list[dict]  # per guided step: mean E, ‖θ‖/‖v‖
     seconds: float
     refine: dict | None = None  # HandPoseRefiner.report() when a refiner ran
-    kept: tuple[int, ...] = ()  # seed indices of the rows; () means all, in order
+    kept: tuple[int, ...] = ()  # seed indices of the rows (sample() always sets it)
     ranked_energy: torch.Tensor | None = None  # (K,) the energies the choice compared
 
     def row(self, seed_index: int) -> int:
         """The row of ``seed_index`` in the tensors above."""
-        return self.kept.index(seed_index) if self.kept else seed_index
+        return self.kept.index(seed_index)
 
     def best_sdf(self) -> torch.Tensor:
         """``(1, R, R, R)``: the chosen sample's decoded SDF."""
@@ -349,8 +349,7 @@ def sample(
                         energy = energy[one]
                         g_c = None if g_c is None else g_c[one]
                         sdf_est = None if sdf_est is None else sdf_est[one]
-                        cond_k, uncond_k = _repeat(cond, 1), null_condition(
-                            _repeat(cond, 1), keep_hand=False)
+                        cond_k, uncond_k = cond, null_condition(cond, keep_hand=False)
                     if refining:
                         refiner.step(sdf_est, (step - g_cfg.start_step) / guided_steps)
                         targets = replace(
