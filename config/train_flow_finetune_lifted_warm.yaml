@@ -38,7 +38,7 @@ optim:
   grad_clip: 1.0
   ema_decay: 0.999
 schedule:
-  steps: 1000         # session 12: 3.7-7 s a step in bf16 beside generators and an evaluation (AVX512_BF16 machine), to stop by ~15:35 (STATUS); extend when resumed
+  steps: 1200         # session 13: both generators beside it at first; to stop by ~18:50 (STATUS); extend when resumed
   warmup: 100
   decay: cosine
   min_lr_ratio: 0.1

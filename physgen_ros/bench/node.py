@@ -124,6 +124,7 @@ def bench_node(
     Keys: ``trigger_to_marker_ms_median``/``_min``/``_max``, ``service_ms_median`` (until the
     service answered), ``idle_cpu_percent`` (of one core, over ``idle_s`` of streaming inputs),
     ``peak_rss_mb``, ``faces`` (of the last mesh), ``node_exit_code`` (after SIGINT),
+    ``node_log_tail`` (the end of the node's output when that code is not 0, else empty),
     ``model`` (which checkpoint, or the tiny untrained fallback), ``steps`` (None: the
     node's default), ``node_input_rates_hz`` (as the node counted them while idle), plus
     machine facts.
@@ -236,6 +237,9 @@ def bench_node(
             if probe is not None:
                 probe.close()
             exit_code = _stop(proc)
+            # what the node printed, kept only when it did not shut down cleanly (CI saw an
+            # exit code 1 once in session 12 with nothing to say why)
+            node_log_tail = "" if exit_code == 0 else _tail(log_path, 4000)
 
     return {
         "bench": "node",
@@ -256,6 +260,7 @@ def bench_node(
         "image": f"{arrays['rgb'].shape[1]}x{arrays['rgb'].shape[0]}",
         "node_process": "subprocess (reconstruction_node console script)",
         "node_exit_code": exit_code,  # after SIGINT: 0 is a clean shutdown
+        "node_log_tail": node_log_tail,  # empty after a clean shutdown
         **machine_info(),
     }
 

@@ -357,6 +357,7 @@ def main(args: list[str] | None = None) -> None:
     """
     rclpy.init(args=args)  # returns None on Jazzy: no context manager
     node = None
+    executor = spin = None
     jobs = MainThreadJobs()
     try:
         node = ReconstructionNode(jobs=jobs)
@@ -372,6 +373,12 @@ def main(args: list[str] | None = None) -> None:
         pass
     finally:
         jobs.shutdown()
+        if executor is not None:
+            # serve() returns as soon as rclpy.ok() is false, while the executor thread may
+            # still be inside one of the node's callbacks: stop it and let it leave spin()
+            # before the node's handles are destroyed under it
+            executor.shutdown(timeout_sec=5.0)
+            spin.join(timeout=5.0)
         if node is not None:
             node.destroy_node()
         if rclpy.ok():

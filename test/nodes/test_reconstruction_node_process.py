@@ -24,4 +24,4 @@ def test_console_script_node_answers_every_request_at_full_input_rates():
     # generous floor on a busy 2-core machine (the broken executor took 0.7 Hz)
     assert rates["joint_states"] >= JOINTS_HZ / 2 and rates["tactile"] >= TACTILE_HZ / 2
     assert all(rates[k] >= CAMERA_HZ / 2 for k in ("image", "camera_info", "object_mask"))
-    assert out["node_exit_code"] == 0
+    assert out["node_exit_code"] == 0, out["node_log_tail"]
