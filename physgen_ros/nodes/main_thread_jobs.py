@@ -50,9 +50,16 @@ class MainThreadJobs:
             if not future.set_running_or_notify_cancel():
                 continue
             try:
-                future.set_result(fn())
+                result = fn()
             except BaseException as exc:  # handed to the submitter, like ThreadPoolExecutor
                 future.set_exception(exc)
+                if isinstance(exc, KeyboardInterrupt):
+                    raise  # SIGINT on the serving (main) thread: stop serving, as it asks
+            else:
+                # apart from the try: a SIGINT that lands while set_result runs the Future's
+                # done-callbacks must leave as a KeyboardInterrupt, not as a second
+                # set_exception on a finished Future (InvalidStateError: exit code 1)
+                future.set_result(result)
 
     def shutdown(self, wait: bool = True, *, cancel_futures: bool = True) -> None:
         """Stop serving and cancel the jobs not yet started (their submitters see a

@@ -67,3 +67,36 @@ def test_serve_returns_when_stop_turns_true():
     deadline = t0 + 0.2
     jobs.serve(stop=lambda: time.monotonic() > deadline)
     assert 0.15 < time.monotonic() - t0 < 2.0
+
+
+def test_a_sigint_while_a_result_is_handed_over_stops_serving_as_a_keyboard_interrupt():
+    # SIGINT raises KeyboardInterrupt on the main thread wherever it is, also inside
+    # set_result (its done-callbacks run there). The old serve() then called set_exception on
+    # the finished Future: InvalidStateError, and the node's console script exited 1 (CI,
+    # session 12) instead of shutting down cleanly.
+    jobs = MainThreadJobs(poll_s=0.01)
+    done = jobs.submit(lambda: "reconstructed")
+
+    def sigint_now(_future):
+        raise KeyboardInterrupt
+
+    done.add_done_callback(sigint_now)
+    with pytest.raises(KeyboardInterrupt):
+        jobs.serve(stop=lambda: False)
+    assert done.result(timeout=1) == "reconstructed"
+
+
+def test_a_sigint_inside_a_job_reaches_its_submitter_and_stops_serving():
+    jobs = MainThreadJobs(poll_s=0.01)
+
+    def interrupted():
+        raise KeyboardInterrupt
+
+    job = jobs.submit(interrupted)
+    later = jobs.submit(lambda: "never")
+    with pytest.raises(KeyboardInterrupt):
+        jobs.serve(stop=lambda: False)
+    with pytest.raises(KeyboardInterrupt):
+        job.result(timeout=1)
+    jobs.shutdown()
+    assert later.cancelled()
