@@ -25,8 +25,11 @@ OUT=runs/study_cost
 mkdir -p $OUT
 log() { echo "[study_cost $(date +%H:%M:%S)] $*"; }
 
-physgen train distill --config config/train_guidance_decoder.yaml >> $OUT/distill.log 2>&1 || {
-  log "distillation stopped (exit $?): see $OUT/distill.log"; exit 1; }
+# DISTILL=0 skips it (session 13: the variants then use GUIDE, e.g. the shipped decoder)
+if [ "${DISTILL:-1}" != 0 ]; then
+  physgen train distill --config config/train_guidance_decoder.yaml >> $OUT/distill.log 2>&1 || {
+    log "distillation stopped (exit $?): see $OUT/distill.log"; exit 1; }
+fi
 
 # name: sampler fields (JSON) replacing config/stage_a_inference.yaml's. The guidance starts
 # at the same fraction of the schedule as the defaults' (start 6 of 25 since session 9).
