@@ -41,8 +41,11 @@ declare -A PATCH=(
   [heun8_distilled_i2]='{"steps": 8, "solver": "heun", "guidance": {"decoder": "distilled", "start_step": 2, "interval": 2}}'
   [heun6_distilled_i1]='{"steps": 6, "solver": "heun", "guidance": {"decoder": "distilled", "start_step": 1, "interval": 1}}'
   [heun6_distilled_i2]='{"steps": 6, "solver": "heun", "guidance": {"decoder": "distilled", "start_step": 1, "interval": 2}}'
+  # session 13: to tell the solver's share of heun6_distilled_i2's loss from the student's
+  [heun6_full_i2]='{"steps": 6, "solver": "heun", "guidance": {"start_step": 1, "interval": 2}}'
+  [heun10_distilled_i2]='{"steps": 10, "solver": "heun", "guidance": {"decoder": "distilled", "start_step": 2, "interval": 2}}'
 )
-ALL="heun6_distilled_i2 heun6_distilled_i1 heun8_distilled_i2 euler12_distilled_i2 euler25_distilled"  # cheapest first
+ALL="heun6_distilled_i2 heun6_distilled_i1 heun8_distilled_i2 heun6_full_i2 heun10_distilled_i2 euler12_distilled_i2 euler25_distilled"  # cheapest first
 REFERENCE=${REFERENCE:-}
 if [ -z "$REFERENCE" ]; then REFERENCE=$OUT/eval_reference; DEFAULT="reference $ALL"; else DEFAULT="$ALL"; fi
 for name in ${VARIANTS:-$DEFAULT}; do
