@@ -105,6 +105,38 @@ def matmul_peak_gflops(
     return 2.0 * n**3 / (float(np.median(times)) * 1e-3) / 1e9
 
 
+def flop_counter():
+    """torch's ``FlopCounterMode`` that also counts attention on the CPU.
+
+    torch registers FLOP formulas for the CUDA attention kernels only: on the CPU,
+    ``scaled_dot_product_attention`` runs ``_scaled_dot_product_flash_attention_for_cpu``,
+    which the stock counter skips (0 FLOP: session 13 found every ``gflop_per_run`` before
+    it left out the transformer's attention products, Q·Kᵀ and A·V). Its forward and backward
+    get the stock SDPA formulas here (4·B·H·Lq·Lk·D forward, 2.5× that backward).
+    """
+    from torch.utils.flop_counter import (
+        FlopCounterMode,
+        sdpa_backward_flop_count,
+        sdpa_flop_count,
+    )
+
+    # custom_mapping hands the formulas shapes (it wraps them itself)
+    def forward(query, key, value, *args, out_shape=None, **kwargs) -> int:
+        return sdpa_flop_count(query, key, value)
+
+    def backward(grad_out, query, key, value, *args, out_shape=None, **kwargs) -> int:
+        return sdpa_backward_flop_count(grad_out, query, key, value)
+
+    aten = torch.ops.aten
+    return FlopCounterMode(
+        display=False,
+        custom_mapping={
+            aten._scaled_dot_product_flash_attention_for_cpu: forward,
+            aten._scaled_dot_product_flash_attention_for_cpu_backward: backward,
+        },
+    )
+
+
 def flops_by_module(counter) -> dict[str, float]:
     """GFLOP per model part (flow transformer and its children, VAE encoder and decoder) of a
     ``FlopCounterMode`` run: where a reconstruction's work goes."""
@@ -126,8 +158,6 @@ def bench_stage_a(checkpoint: str | None = None, repeats: int = 3) -> dict:
     same run, so the achieved fraction of the machine is visible for either precision.
     """
     import resource
-
-    from torch.utils.flop_counter import FlopCounterMode
 
     from physgen_ros.data.grasps import GraspConfig, synthesize_grasps
     from physgen_ros.data.samples import SampleConfig, grasp_samples, sample_observation
@@ -170,7 +200,7 @@ def bench_stage_a(checkpoint: str | None = None, repeats: int = 3) -> dict:
     rec.reconstruct(obs)  # warm-up: allocations, caches, the auto-precision probe
     k1 = time_calls(lambda: rec.reconstruct(obs), repeats, warmup=0)
     k4 = time_calls(lambda: rec.reconstruct(obs, k=4), repeats, warmup=0)
-    with FlopCounterMode(display=False) as counter:
+    with flop_counter() as counter:
         stages = rec.reconstruct(obs).timings_ms
     peaks += [matmul_peak_gflops(repeats=5) for _ in range(3)]
     peak = max(peaks)
