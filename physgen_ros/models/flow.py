@@ -69,6 +69,10 @@ class FlowCondition:
     image_bias: torch.Tensor
     hand: torch.Tensor | None = None
     lifted: torch.Tensor | None = None  # (N, L, W) tokens added to the latent tokens
+    # rows from this index on are null_condition's (zero image tokens and bias; zero hand
+    # tokens): their cross-attention is a constant the blocks skip (FlowBlock); None: none
+    null_image_from: int | None = None
+    null_hand_from: int | None = None
 
     @property
     def batch(self) -> int:
@@ -83,11 +87,13 @@ def null_condition(cond: FlowCondition, keep_hand: bool = False) -> FlowConditio
     the hand/touch tokens (guidance on the image only).
     """
     hand = cond.hand
+    null_hand = None
     if hand is not None and not keep_hand:
-        hand = torch.zeros_like(hand)
+        hand, null_hand = torch.zeros_like(hand), 0
     lifted = None if cond.lifted is None else torch.zeros_like(cond.lifted)
     return FlowCondition(
-        torch.zeros_like(cond.image), torch.zeros_like(cond.image_bias), hand, lifted
+        torch.zeros_like(cond.image), torch.zeros_like(cond.image_bias), hand, lifted,
+        null_image_from=0, null_hand_from=null_hand,
     )
 
 
@@ -116,7 +122,16 @@ def cat_conditions(a: FlowCondition, b: FlowCondition) -> FlowCondition:
     hand = None if a.hand is None else torch.cat([a.hand, b.hand])
     lifted = None if a.lifted is None else torch.cat([a.lifted, b.lifted])
     return FlowCondition(torch.cat([a.image, b.image]), torch.cat([a.image_bias, b.image_bias]),
-                         hand, lifted)
+                         hand, lifted,
+                         null_image_from=_null_rows(a.null_image_from, b.null_image_from, a.batch),
+                         null_hand_from=_null_rows(a.null_hand_from, b.null_hand_from, a.batch))
+
+
+def _null_rows(a_from: int | None, b_from: int | None, a_batch: int) -> int | None:
+    """Where the null rows of [a; b] start, if they are its tail (cond then uncond)."""
+    if a_from is None:
+        return None if b_from is None else a_batch + b_from
+    return a_from if b_from == 0 else None  # null rows in the middle: computed as any other
 
 
 class TimestepEmbedder(nn.Module):
@@ -196,14 +211,33 @@ class FlowBlock(nn.Module):
         image: torch.Tensor,
         image_mask: torch.Tensor | None,
         hand: torch.Tensor | None,
+        null_image_from: int | None = None,
+        null_hand_from: int | None = None,
     ) -> torch.Tensor:
         mod = self.modulation(temb)[:, None]  # (N, 1, 6W)
         shift1, scale1, gate1, shift2, scale2, gate2 = mod.chunk(6, dim=-1)
         x = x + gate1 * self.attn(self.norm1(x) * (1 + scale1) + shift1)  # (N, L, W)
-        x = x + self.image_attn(self.image_norm(x), image, image_mask)
+        x = x + _cross(self.image_attn, self.image_norm, x, image, image_mask, null_image_from)
         if hand is not None and self.hand_attn is not None:
-            x = x + self.hand_attn(self.hand_norm(x), hand)
+            x = x + _cross(self.hand_attn, self.hand_norm, x, hand, None, null_hand_from)
         return x + gate2 * self.mlp(self.norm2(x) * (1 + scale2) + shift2)
+
+
+def _cross(attn: CrossAttention, norm: nn.Module, x: torch.Tensor, context: torch.Tensor,
+           mask: torch.Tensor | None, null_from: int | None) -> torch.Tensor:
+    """``attn(norm(x), context, mask)``, with the rows from ``null_from`` on taken as the
+    constant a null context gives (CrossAttention.null_output): the same values to float
+    rounding, without their projections and attention (issue 15: CFG's unconditional half
+    spent ~2.2 GFLOP a call there with the small preset)."""
+    n = x.shape[0]
+    if null_from is None or null_from >= n:
+        return attn(norm(x), context, mask)
+    null = attn.null_output()
+    if null_from == 0:
+        return null.expand(n, x.shape[1], -1)
+    live = attn(norm(x[:null_from]), context[:null_from],
+                None if mask is None else mask[:null_from])
+    return torch.cat([live, null.to(live.dtype).expand(n - null_from, x.shape[1], -1)])
 
 
 class FlowTransformer(nn.Module):
@@ -330,7 +364,8 @@ class FlowTransformer(nn.Module):
         temb = self.time_embed(t)  # (N, W)
         image_mask = key_bias_mask(cond.image_bias)  # (N, 1, 1, Li)
         for block in self.blocks:
-            h = block(h, temb, cond.image, image_mask, cond.hand)
+            h = block(h, temb, cond.image, image_mask, cond.hand, cond.null_image_from,
+                      cond.null_hand_from)
         h = self.out_layer(F.layer_norm(h, h.shape[-1:]))  # (N, L, C·p³)
         return unpatchify_3d(h, self.cfg.latent_channels, self.grid, self.cfg.patch_size)
 

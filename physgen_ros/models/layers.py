@@ -125,6 +125,16 @@ class CrossAttention(nn.Module):
         h = F.scaled_dot_product_attention(q, k, v, attn_mask=mask)
         return self.proj(h.transpose(1, 2).reshape(n, lq, dim))  # (N, Lq, dim)
 
+    def null_output(self) -> torch.Tensor:
+        """``(dim,)``: the output for every query when every context token is zero (and the
+        mask is zero): each key is the key bias, so the softmax is uniform and the output is
+        the projected value bias — whatever the queries."""
+        dim = self.q.out_features
+        v = self.kv.bias[dim:] if self.kv.bias is not None else self.kv.weight.new_zeros(dim)
+        # F.linear, not self.proj(v): torch's module tracker (the FLOP counter) cannot hook a
+        # module whose input is a view of a parameter taken under no_grad
+        return F.linear(v, self.proj.weight, self.proj.bias)
+
 
 class FeedForward(nn.Module):
     """Linear → tanh-GELU → linear, hidden width ``ratio · dim``."""

@@ -316,3 +316,52 @@ def test_wrong_shapes_raise():
     vision = _model(with_ablation(flow_tiny(), "vision_only"))
     with pytest.raises(ValueError, match="without a hand stream"):
         vision(x_t, t, cond)
+
+
+def test_the_null_rows_shortcut_gives_the_velocity_of_the_full_computation():
+    # issue 15: with every context token zero, a cross-attention's output is its projected
+    # value bias for every query, so FlowBlock skips it for null_condition's rows. The
+    # velocity must be the full computation's; random biases make the constant non-trivial.
+    from physgen_ros.bench.benchmark import flop_counter
+
+    model = _wake(_model(), hand=True)
+    g = torch.Generator().manual_seed(5)
+    with torch.no_grad():
+        for block in model.blocks:
+            for attn in (block.image_attn, block.hand_attn):
+                for layer in (attn.q, attn.kv, attn.proj):
+                    layer.bias.normal_(std=0.3, generator=g)
+        # under no_grad as in the sampler (torch's module tracker, which the FLOP counter
+        # uses, cannot hook a slice taken under no_grad of a tensor that requires grad)
+        cond = model.encode(**_inputs(model.cfg))
+    uncond = null_condition(cond)
+    assert (uncond.null_image_from, uncond.null_hand_from) == (0, 0)
+    both = cat_conditions(cond, uncond)
+    assert (both.null_image_from, both.null_hand_from) == (N, N)
+    assert null_condition(cond, keep_hand=True).null_hand_from is None  # its hand is live
+    full = replace(both, null_image_from=None, null_hand_from=None)
+    x_t, t = _x_t()
+    x2, t2 = torch.cat([x_t, x_t]), torch.cat([t, t])
+    with torch.no_grad():
+        with flop_counter() as fast_count:
+            fast = model(x2, t2, both)
+        with flop_counter() as full_count:
+            reference = model(x2, t2, full)
+        torch.testing.assert_close(fast, reference, rtol=1e-5, atol=1e-6)
+        torch.testing.assert_close(model(x_t, t, uncond),
+                                   model(x_t, t, replace(uncond, null_image_from=None,
+                                                          null_hand_from=None)),
+                                   rtol=1e-5, atol=1e-6)
+    # what was skipped: the null rows' q, kv and output projections and their attention
+    cfg, w = model.cfg, model.cfg.width
+    li, lh, lq = cond.image.shape[1], cond.hand.shape[1], x_t[0].numel() // (
+        cfg.latent_channels * cfg.patch_size**3)
+    ci, ch = cond.image.shape[2], cond.hand.shape[2]
+    per_row = sum(2 * (2 * lq * w * w + lk * c * 2 * w) + 4 * lq * lk * w
+                  for lk, c in ((li, ci), (lh, ch)))
+    skipped = full_count.get_total_flops() - fast_count.get_total_flops()
+    # less what the shortcut itself costs: one projection of the value bias per
+    # cross-attention (two a block)
+    assert skipped == N * cfg.depth * per_row - cfg.depth * 2 * (2 * w * w)
+    # a null block in the middle of a batch is computed like any other row
+    assert cat_conditions(uncond, cond).null_image_from is None
