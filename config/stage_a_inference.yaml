@@ -29,6 +29,13 @@ sampler:
     interval: 3          # a fresh gradient every 3rd guided step (see sampler.py)
     normalize: true
     project_contact: true
+    decoder: distilled   # session 13 (issue 15): the guidance's energies through the shipped
+                         # distilled decoder (guidance_decoder/, ~13.5 GFLOP a fresh gradient
+                         # against ~43 through the VAE's); the mesh still comes from the VAE.
+                         # Paired on the 40 views against `full` with the session-12 model
+                         # (runs/study_cost, docs/results.md "Session 13"): CD -0.00004 ±
+                         # 0.0002, Voxel-IoU +0.0009 ± 0.0023 (not beyond the noise), contact
+                         # residual 2.07 -> 2.32 mm (beyond it). `full` is the paper's.
     select: early        # session 12 (issue 15): best-of-K ranks the first guidance estimate and
                          # finishes only the best seed (sampler.py): K = 4 1.62x K = 1 instead of
                          # 3.25x (bench, bf16, contended); K = 1 (the default) is the same run

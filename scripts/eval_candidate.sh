@@ -29,8 +29,12 @@ if pgrep -f "physgen train flow --config $CFG" > /dev/null; then
 fi
 log "trainer stopped: $(tail -n 1 "$RUN/log.jsonl" | cut -c1-200)"
 rm -rf runs/stage_a_candidate
+# the shipped distilled guidance decoder goes along (GUIDE: another one), so an inference
+# default of guidance.decoder: distilled (session 13) finds it
+GUIDE=${GUIDE:-$SHIPPED/guidance_decoder}
 physgen train ship --vae $SHIPPED/vae --flow "$RUN/model" --out runs/stage_a_candidate \
-  --inference config/stage_a_inference.yaml > runs/ship_candidate.log 2>&1 || {
+  --inference config/stage_a_inference.yaml ${GUIDE:+--guidance-decoder "$GUIDE"} \
+  > runs/ship_candidate.log 2>&1 || {
   log "ship failed: runs/ship_candidate.log"; exit 1; }
 
 for who in shipped candidate; do

@@ -75,6 +75,12 @@ def assemble_stage_a(
                 f"{flow_dir} was trained on the latents of {trained_on}, whose encoder "
                 f"differs from {vae_dir}'s"
             )
+    wants_guide = ((inference or {}).get("sampler") or {}).get("guidance", {}).get("decoder")
+    if wants_guide == "distilled" and guidance_decoder is None:
+        # refused here rather than by every later load of the folder
+        raise ValueError("the inference defaults say guidance.decoder: distilled, so the folder "
+                         "needs its guidance decoder: pass --guidance-decoder (e.g. "
+                         "physgen_ros/weights/stage_a/guidance_decoder)")
     if guidance_decoder is not None:
         guidance_decoder = Path(guidance_decoder)
         guide, info = load_checkpoint(guidance_decoder, expected_kind="sdf_decoder")

@@ -26,16 +26,34 @@ def runs(tmp_path):
     return tmp_path, vae_dir, flow_dir
 
 
+def _student(tmp, vae_dir):
+    """A (untrained) guidance decoder recorded as distilled from ``vae_dir``'s VAE."""
+    from physgen_ros.models.checkpoint import load_checkpoint
+    from physgen_ros.models.vae import Decoder
+
+    vae, _ = load_checkpoint(vae_dir, expected_kind="structure_vae")
+    sha = json.loads((vae_dir / "config.json").read_text())["weights"]["sha256"]
+    return save_checkpoint(tmp / "student" / "model", Decoder(vae.decoder.cfg),
+                           config={"teacher_sha256": sha})
+
+
 def test_ship_writes_a_loadable_folder_with_inference_defaults(runs, capsys):
     tmp, vae_dir, flow_dir = runs
     out = tmp / "stage_a"
     inference = str(config_path("stage_a_inference.yaml"))
-    argv = ["train", "ship", "--vae", str(vae_dir), "--flow", str(flow_dir), "--out", str(out)]
-    assert main([*argv, "--inference", inference]) == 0
+    argv = ["train", "ship", "--vae", str(vae_dir), "--flow", str(flow_dir), "--out", str(out),
+            "--inference", inference]
+    # the shipped defaults guide through the distilled decoder (session 13): without one the
+    # folder could not be loaded, so ship refuses it
+    assert main(argv) == 2
+    assert "--guidance-decoder" in capsys.readouterr().err
+    assert not out.exists()
+    assert main([*argv, "--guidance-decoder", str(_student(tmp, vae_dir))]) == 0
     meta = json.loads((out / "stage_a.json").read_text())
     assert meta["hand"] == "icub_left_hand_mk3"
     assert meta["trained"]["vae"]["last_val"]["iou"] == 0.5
     rec = Reconstructor.from_checkpoint(out)
+    assert rec.cfg.sampler.guidance.decoder == "distilled" and rec.guide is not None
     assert rec.cfg.sampler.precision == "auto"
     assert rec.cfg.sampler.guidance.interval == meta["sampler"]["guidance"]["interval"]
     assert rec.cfg.seed == 42
