@@ -35,14 +35,15 @@ fi
 # at the same fraction of the schedule as the defaults' (start 6 of 25 since session 9).
 # heun6_distilled_i2 (3 fresh gradients) is the one the ≤ 100 GFLOP budget allows (STATUS)
 declare -A PATCH=(
-  [reference]='{}'
+  [reference]='{}'   # the shipped defaults, whatever they are
   [euler25_distilled]='{"guidance": {"decoder": "distilled"}}'
   [euler12_distilled_i2]='{"steps": 12, "guidance": {"decoder": "distilled", "start_step": 3, "interval": 2}}'
   [heun8_distilled_i2]='{"steps": 8, "solver": "heun", "guidance": {"decoder": "distilled", "start_step": 2, "interval": 2}}'
   [heun6_distilled_i1]='{"steps": 6, "solver": "heun", "guidance": {"decoder": "distilled", "start_step": 1, "interval": 1}}'
   [heun6_distilled_i2]='{"steps": 6, "solver": "heun", "guidance": {"decoder": "distilled", "start_step": 1, "interval": 2}}'
   # session 13: to tell the solver's share of heun6_distilled_i2's loss from the student's
-  [heun6_full_i2]='{"steps": 6, "solver": "heun", "guidance": {"start_step": 1, "interval": 2}}'
+  # (decoder named: since session 13 the shipped defaults say distilled)
+  [heun6_full_i2]='{"steps": 6, "solver": "heun", "guidance": {"decoder": "full", "start_step": 1, "interval": 2}}'
   [heun10_distilled_i2]='{"steps": 10, "solver": "heun", "guidance": {"decoder": "distilled", "start_step": 2, "interval": 2}}'
 )
 ALL="heun6_distilled_i2 heun6_distilled_i1 heun8_distilled_i2 heun6_full_i2 heun10_distilled_i2 euler12_distilled_i2 euler25_distilled"  # cheapest first
