@@ -304,6 +304,9 @@ def sample(
         torch.randn((1, c, r, r, r), generator=torch.Generator().manual_seed(int(s))) for s in seeds
     ]
     x = torch.cat(noise)
+    amp = resolve_precision(cfg.precision, x.device)  # once: auto probes the machine
+    with torch.no_grad(), autocast(amp, x.device):
+        cond = flow.with_kv_cache(cond)  # the condition's K/V projections, once (issue 15)
     cond_k = _repeat(cond, k)
     uncond_k = null_condition(cond_k, keep_hand=False)
     g_cfg = cfg.guidance
@@ -318,7 +321,6 @@ def sample(
     ts = time_grid(cfg.steps, cfg.time_shift)
     history: list[dict] = []
     lo, hi = cfg.cfg_interval
-    amp = resolve_precision(cfg.precision, x.device)  # once: auto probes the machine
     refining = guided and refiner is not None and refiner.cfg.enabled
     guided_steps = max(cfg.steps - g_cfg.start_step, 1)
     g = g_c = energy = None
@@ -403,8 +405,10 @@ def sample(
 
 
 def _repeat(cond: FlowCondition, k: int) -> FlowCondition:
-    """A batch-1 condition repeated K times."""
+    """A batch-1 condition repeated K times (its K/V cache too)."""
     hand = None if cond.hand is None else cond.hand.expand(k, -1, -1)
     lifted = None if cond.lifted is None else cond.lifted.expand(k, -1, -1)
+    cache = None if cond.kv_cache is None else tuple(
+        tuple(None if t is None else t.expand(k, -1, -1) for t in pair) for pair in cond.kv_cache)
     return FlowCondition(cond.image.expand(k, -1, -1), cond.image_bias.expand(k, -1), hand,
-                         lifted)
+                         lifted, kv_cache=cache)

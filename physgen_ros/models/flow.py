@@ -32,7 +32,7 @@ and reused at every sampler step (:meth:`FlowTransformer.velocity`). Classifier-
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import torch
 import torch.nn.functional as F
@@ -73,6 +73,9 @@ class FlowCondition:
     # tokens): their cross-attention is a constant the blocks skip (FlowBlock); None: none
     null_image_from: int | None = None
     null_hand_from: int | None = None
+    # per block, the image and hand cross-attentions' K/V projections of the live rows
+    # (FlowTransformer.with_kv_cache): constant over the sampler's steps, so computed once
+    kv_cache: tuple[tuple[torch.Tensor, torch.Tensor | None], ...] | None = None
 
     @property
     def batch(self) -> int:
@@ -121,10 +124,13 @@ def cat_conditions(a: FlowCondition, b: FlowCondition) -> FlowCondition:
         )
     hand = None if a.hand is None else torch.cat([a.hand, b.hand])
     lifted = None if a.lifted is None else torch.cat([a.lifted, b.lifted])
+    null_image = _null_rows(a.null_image_from, b.null_image_from, a.batch)
+    null_hand = _null_rows(a.null_hand_from, b.null_hand_from, a.batch)
+    # a's cache covers [a; b]'s live rows when b is all null (cond then uncond)
+    live_is_a = null_image == a.batch and (hand is None or null_hand == a.batch)
     return FlowCondition(torch.cat([a.image, b.image]), torch.cat([a.image_bias, b.image_bias]),
-                         hand, lifted,
-                         null_image_from=_null_rows(a.null_image_from, b.null_image_from, a.batch),
-                         null_hand_from=_null_rows(a.null_hand_from, b.null_hand_from, a.batch))
+                         hand, lifted, null_image_from=null_image, null_hand_from=null_hand,
+                         kv_cache=a.kv_cache if live_is_a else None)
 
 
 def _null_rows(a_from: int | None, b_from: int | None, a_batch: int) -> int | None:
@@ -213,31 +219,41 @@ class FlowBlock(nn.Module):
         hand: torch.Tensor | None,
         null_image_from: int | None = None,
         null_hand_from: int | None = None,
+        kv_cache: tuple[torch.Tensor, torch.Tensor | None] | None = None,
     ) -> torch.Tensor:
         mod = self.modulation(temb)[:, None]  # (N, 1, 6W)
         shift1, scale1, gate1, shift2, scale2, gate2 = mod.chunk(6, dim=-1)
         x = x + gate1 * self.attn(self.norm1(x) * (1 + scale1) + shift1)  # (N, L, W)
-        x = x + _cross(self.image_attn, self.image_norm, x, image, image_mask, null_image_from)
+        image_kv = hand_kv = None
+        if kv_cache is not None:
+            image_kv, hand_kv = kv_cache
+        x = x + _cross(self.image_attn, self.image_norm, x, image, image_mask, null_image_from,
+                       image_kv)
         if hand is not None and self.hand_attn is not None:
-            x = x + _cross(self.hand_attn, self.hand_norm, x, hand, None, null_hand_from)
+            x = x + _cross(self.hand_attn, self.hand_norm, x, hand, None, null_hand_from,
+                           hand_kv)
         return x + gate2 * self.mlp(self.norm2(x) * (1 + scale2) + shift2)
 
 
 def _cross(attn: CrossAttention, norm: nn.Module, x: torch.Tensor, context: torch.Tensor,
-           mask: torch.Tensor | None, null_from: int | None) -> torch.Tensor:
+           mask: torch.Tensor | None, null_from: int | None,
+           kv: torch.Tensor | None = None) -> torch.Tensor:
     """``attn(norm(x), context, mask)``, with the rows from ``null_from`` on taken as the
     constant a null context gives (CrossAttention.null_output): the same values to float
     rounding, without their projections and attention (issue 15: CFG's unconditional half
-    spent ~2.2 GFLOP a call there with the small preset)."""
+    spent ~2.2 GFLOP a call there with the small preset). ``kv``: the live rows' K/V
+    projections, precomputed (used only when their row count matches)."""
     n = x.shape[0]
-    if null_from is None or null_from >= n:
-        return attn(norm(x), context, mask)
+    live_n = n if null_from is None else min(null_from, n)
+    if kv is not None and kv.shape[0] != live_n:
+        kv = None
+    if live_n == n:
+        return attn(norm(x), context, mask, kv)
     null = attn.null_output()
-    if null_from == 0:
+    if live_n == 0:
         return null.expand(n, x.shape[1], -1)
-    live = attn(norm(x[:null_from]), context[:null_from],
-                None if mask is None else mask[:null_from])
-    return torch.cat([live, null.to(live.dtype).expand(n - null_from, x.shape[1], -1)])
+    live = attn(norm(x[:live_n]), context[:live_n], None if mask is None else mask[:live_n], kv)
+    return torch.cat([live, null.to(live.dtype).expand(n - live_n, x.shape[1], -1)])
 
 
 class FlowTransformer(nn.Module):
@@ -330,6 +346,20 @@ class FlowTransformer(nn.Module):
             lifted_tokens = self.lifted_encoder(lifted.to(image.dtype))  # (N, L, W)
         return FlowCondition(tokens, bias, hand, lifted_tokens)
 
+    def with_kv_cache(self, cond: FlowCondition) -> FlowCondition:
+        """``cond`` with its cross-attention K/V projections computed once (issue 15: they
+        were recomputed at every sampler step, ~0.34 GFLOP a call with the small preset).
+        For a condition of live rows only (not null_condition's); the same velocities."""
+        if cond.null_image_from is not None or cond.null_hand_from is not None:
+            raise ValueError("with_kv_cache takes a condition without null rows")
+        hand = cond.hand
+        cache = tuple(
+            (block.image_attn.kv(cond.image),
+             None if hand is None or block.hand_attn is None else block.hand_attn.kv(hand))
+            for block in self.blocks
+        )
+        return replace(cond, kv_cache=cache)
+
     def _check(self, x_t: torch.Tensor, t: torch.Tensor | float, cond: FlowCondition
                ) -> torch.Tensor:
         c, r = self.cfg.latent_channels, self.cfg.latent_resolution
@@ -363,9 +393,10 @@ class FlowTransformer(nn.Module):
             h = h + cond.lifted.to(h.dtype)
         temb = self.time_embed(t)  # (N, W)
         image_mask = key_bias_mask(cond.image_bias)  # (N, 1, 1, Li)
-        for block in self.blocks:
+        caches = cond.kv_cache or (None,) * len(self.blocks)
+        for block, cache in zip(self.blocks, caches, strict=True):
             h = block(h, temb, cond.image, image_mask, cond.hand, cond.null_image_from,
-                      cond.null_hand_from)
+                      cond.null_hand_from, cache)
         h = self.out_layer(F.layer_norm(h, h.shape[-1:]))  # (N, L, C·p³)
         return unpatchify_3d(h, self.cfg.latent_channels, self.grid, self.cfg.patch_size)
 

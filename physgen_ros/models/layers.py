@@ -114,13 +114,19 @@ class CrossAttention(nn.Module):
         self.proj = nn.Linear(dim, dim)
 
     def forward(
-        self, x: torch.Tensor, context: torch.Tensor, mask: torch.Tensor | None = None
+        self,
+        x: torch.Tensor,
+        context: torch.Tensor,
+        mask: torch.Tensor | None = None,
+        kv: torch.Tensor | None = None,
     ) -> torch.Tensor:
+        """``kv``: ``self.kv(context)`` computed beforehand (a condition constant over the
+        sampler's steps: FlowTransformer.with_kv_cache); None computes it here."""
         n, lq, dim = x.shape
         lk = context.shape[1]
         hd = dim // self.heads
         q = self.q(x).reshape(n, lq, self.heads, hd).transpose(1, 2)  # (N, heads, Lq, hd)
-        kv = self.kv(context).reshape(n, lk, 2, self.heads, hd)
+        kv = (self.kv(context) if kv is None else kv).reshape(n, lk, 2, self.heads, hd)
         k, v = kv.permute(2, 0, 3, 1, 4)  # each (N, heads, Lk, hd)
         h = F.scaled_dot_product_attention(q, k, v, attn_mask=mask)
         return self.proj(h.transpose(1, 2).reshape(n, lq, dim))  # (N, Lq, dim)

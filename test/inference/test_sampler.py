@@ -143,6 +143,9 @@ class PointMassFlow:
     def __init__(self, x_star, cfg):
         self.x_star, self.cfg = x_star, cfg
 
+    def with_kv_cache(self, cond):  # no cross-attention: nothing to cache
+        return cond
+
     def velocity(self, x_t, t, cond):
         t = torch.as_tensor(t, dtype=x_t.dtype).reshape(-1, 1, 1, 1, 1)
         sigma = 1e-5 + (1 - 1e-5) * t
@@ -194,6 +197,9 @@ class TwoPointFlow:
 
     def __init__(self, a, cfg):
         self.a, self.cfg = a, cfg
+
+    def with_kv_cache(self, cond):  # no cross-attention: nothing to cache
+        return cond
 
     def velocity(self, x_t, t, cond):
         t = torch.as_tensor(t, dtype=x_t.dtype).reshape(-1, 1, 1, 1, 1)

@@ -365,3 +365,27 @@ def test_the_null_rows_shortcut_gives_the_velocity_of_the_full_computation():
     assert skipped == N * cfg.depth * per_row - cfg.depth * 2 * (2 * w * w)
     # a null block in the middle of a batch is computed like any other row
     assert cat_conditions(uncond, cond).null_image_from is None
+
+
+def test_the_kv_cache_gives_the_same_velocities_for_fewer_flops():
+    from physgen_ros.bench.benchmark import flop_counter
+
+    model = _wake(_model(), hand=True)
+    with torch.no_grad():
+        cond = model.encode(**_inputs(model.cfg))
+        cached = model.with_kv_cache(cond)
+        uncond = null_condition(cond)
+        x_t, t = _x_t()
+        with flop_counter() as plain_count:
+            plain = guided_velocity(model, x_t, t, cond, uncond, 5.0)
+        with flop_counter() as cached_count:
+            fast = guided_velocity(model, x_t, t, cached, null_condition(cached), 5.0)
+        torch.testing.assert_close(fast, plain, rtol=1e-5, atol=1e-6)
+        torch.testing.assert_close(model(x_t, t, cached), model(x_t, t, cond),
+                                   rtol=1e-5, atol=1e-6)
+    w, depth = model.cfg.width, model.cfg.depth
+    (li, ci), (lh, ch) = cond.image.shape[1:], cond.hand.shape[1:]
+    kv = 2 * N * depth * (li * ci + lh * ch) * 2 * w  # the live rows' K/V projections
+    assert plain_count.get_total_flops() - cached_count.get_total_flops() == kv
+    with pytest.raises(ValueError, match="null rows"):
+        model.with_kv_cache(uncond)
