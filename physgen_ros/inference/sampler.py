@@ -35,7 +35,10 @@ x̂0 = (1 − σ_min) x_k − s(t_k) v. Choices where the paper is vague (stated
   ``region_decode`` (default) decodes only the box of hand-interior and contact voxels that
   E reads (``models/region_decode.py``): the same E and ∇E to float rounding, the decoder's
   16³ trunk in full and its local head on the box (~20 % fewer FLOPs per gradient with the
-  shipped VAE); False is the paper's full 64³ decode.
+  shipped VAE); False is the paper's full 64³ decode. Two exact savings in the transformer
+  (session 13): the condition's cross-attention K/V projections are computed once
+  (``FlowTransformer.with_kv_cache``), and CFG's null rows skip their cross-attentions (a
+  null context's output is a constant; ``models/flow.py``).
 - Precision: ``precision = "auto"`` (default) runs the transformer and the decoder under
   bfloat16 autocast only where this machine does bf16 faster (``models/precision.py``: ~3×
   on AMX CPUs, 3–50× slower where it is emulated); ``"bf16"`` / ``"fp32"`` force it.
