@@ -242,11 +242,10 @@ def _cross(attn: CrossAttention, norm: nn.Module, x: torch.Tensor, context: torc
     constant a null context gives (CrossAttention.null_output): the same values to float
     rounding, without their projections and attention (issue 15: CFG's unconditional half
     spent ~2.2 GFLOP a call there with the small preset). ``kv``: the live rows' K/V
-    projections, precomputed (used only when their row count matches)."""
+    projections, precomputed (cat_conditions keeps a cache only when it covers exactly the
+    live rows)."""
     n = x.shape[0]
     live_n = n if null_from is None else min(null_from, n)
-    if kv is not None and kv.shape[0] != live_n:
-        kv = None
     if live_n == n:
         return attn(norm(x), context, mask, kv)
     null = attn.null_output()
