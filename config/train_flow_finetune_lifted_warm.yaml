@@ -38,7 +38,7 @@ optim:
   grad_clip: 1.0
   ema_decay: 0.999
 schedule:
-  steps: 1200         # session 13: both generators beside it at first; to stop by ~18:50 (STATUS); extend when resumed
+  steps: 1600         # session 14: to stop by ~21:50 (STATUS); extend when resumed
   warmup: 100
   decay: cosine
   min_lr_ratio: 0.1
@@ -48,6 +48,10 @@ schedule:
 model:
   preset: small
   lifted: true
+  # session 14: the fifth lifted channel, the baseline's depth prior (geometry/lifted.py),
+  # zero-initialised on the shipped four-channel model (models/flow.py widen_lifted_inputs),
+  # so step 0 is still exactly the shipped model; false: the four channels of sessions 8-13
+  lifted_depth_prior: true
 loss:
   sigma_min: 1.0e-5
   p_uncond: 0.1

@@ -24,8 +24,8 @@ from physgen_ros.geometry.camera import Intrinsics
 from physgen_ros.geometry.grid import GridPlacement
 from physgen_ros.geometry.lifted import (
     LIFTED_CHANNELS,
-    PIXEL_HIDDEN,
-    PIXEL_VISIBLE,
+    depth_anchor,
+    depth_prior_band,
     lift_pixel_classes,
     pixel_classes,
 )
@@ -82,22 +82,17 @@ def geometric_baseline(
     if hs.shape != (res, res, res):
         raise ValueError(f"hand SDF must be {(res,) * 3}, got {hs.shape}")
     contacts = np.asarray(contact_points, dtype=np.float64).reshape(-1, 3)
-    anchor = contacts if len(contacts) else np.asarray(fingertips, dtype=np.float64).reshape(-1, 3)
-    z_c = float(anchor[:, 2].mean())
-    if z_c <= 0:
-        raise ValueError("contacts/fingertips are behind the camera")
+    anchor = depth_anchor(contacts, fingertips)
 
     # 1. viewing cone of M_o, extended into the hand-hidden part of its hull (the lifted
     #    evidence the model is conditioned on)
     classes = pixel_classes(mo, mh, intrinsics)
     lifted = lift_pixel_classes(classes, intrinsics, placement).reshape(len(LIFTED_CHANNELS), -1)
     candidate = lifted[0] + lifted[1] > 0
-    pts = placement.metric_points().reshape(-1, 3)
 
-    # 2. depth prior: as deep as the silhouette is wide, around the anchor depth
-    rows, cols = np.nonzero((classes == PIXEL_VISIBLE) | (classes == PIXEL_HIDDEN))
-    width_m = max(cols.max() - cols.min() + 1, rows.max() - rows.min() + 1) / intrinsics.fx * z_c
-    candidate &= np.abs(pts[:, 2] - z_c) <= 0.5 * depth_ratio * width_m
+    # 2. depth prior: as deep as the silhouette is wide, around the anchor depth (the lifted
+    #    evidence's depth_prior channel)
+    candidate &= depth_prior_band(classes, intrinsics, placement, anchor, depth_ratio).ravel()
 
     # 3. not inside the hand; the contacts stay on the object
     occ = candidate.reshape(res, res, res) & (hs >= 0)

@@ -19,6 +19,17 @@ what is behind it, and nothing suggests the object is there). Pixels are read at
 centre's projection, rounded to the nearest pixel (the same lookup as the geometric
 baseline's cone, which is channels ``visible | hidden`` of this volume).
 
+An optional fifth channel (session 14, issue 14), given a depth anchor (the contacts, else
+the fingertips, camera frame):
+
+- ``depth_prior`` — the voxel lies within half the object's image width (back-projected at
+  the anchor's mean depth) of that depth: the geometric baseline's "as deep as it is wide"
+  prior for the unseen back. Nothing else in the conditioning bounds how far a mostly hidden
+  object runs behind the hand (session 10 measured the model's B5 objects 3-10 cm too deep);
+  as a channel the model learns how far to trust the prior, where the baseline applies it
+  as a hard cut. Without an anchor the volume is the four mask channels (models trained
+  before session 14).
+
 One function serves the geometric baseline, the data engine and training (from a sample's
 stored masks, intrinsics and placement), and the live node and replay (through
 ``pipeline.Reconstructor``, from the masks, camera_info and the placement it already has).
@@ -35,6 +46,7 @@ from physgen_ros.geometry.camera import Intrinsics
 from physgen_ros.geometry.grid import GridPlacement
 
 LIFTED_CHANNELS = ("visible", "hidden", "free", "outside")
+DEPTH_PRIOR_CHANNEL = "depth_prior"
 # in front of the camera: the same 1 mm as the baseline used
 MIN_DEPTH_M = 1e-3
 
@@ -108,8 +120,54 @@ def lift_pixel_classes(
     return out.astype(np.float32).reshape(len(LIFTED_CHANNELS), res, res, res)
 
 
+def depth_anchor(contact_points: Any, fingertips: Any | None = None) -> np.ndarray:
+    """``(N, 3)`` camera-frame points [m] that fix the held object's depth: the contacts, or
+    the fingertips when there are none (no touch). Raises ValueError when neither is given or
+    their mean lies at or behind the camera."""
+    pts = np.asarray(contact_points if contact_points is not None else [], np.float64)
+    pts = pts.reshape(-1, 3)
+    if not len(pts) and fingertips is not None:
+        pts = np.asarray(fingertips, np.float64).reshape(-1, 3)
+    if not len(pts):
+        raise ValueError("the depth prior needs contacts or fingertips, got neither")
+    if not np.all(np.isfinite(pts)):
+        raise ValueError("the depth anchor has non-finite points")
+    if pts[:, 2].mean() <= MIN_DEPTH_M:
+        raise ValueError("contacts/fingertips are behind the camera")
+    return pts
+
+
+def depth_prior_band(
+    classes: np.ndarray,
+    intrinsics: Intrinsics,
+    placement: GridPlacement,
+    anchor: Any,
+    depth_ratio: float = 1.0,
+) -> np.ndarray:
+    """``(R, R, R)`` bool: voxels within ``0.5 · depth_ratio · width`` of the anchor's mean
+    depth z_c, where width is the larger side of the object region's pixel bounding box
+    (``visible`` and ``hidden`` pixels of :func:`pixel_classes`) back-projected at z_c.
+
+    The geometric baseline's depth prior (``eval.baseline``) and the ``depth_prior`` channel
+    of :func:`lifted_evidence`. ``anchor``: :func:`depth_anchor`'s points.
+    """
+    pts_anchor = depth_anchor(anchor)
+    z_c = float(pts_anchor[:, 2].mean())
+    rows, cols = np.nonzero((classes == PIXEL_VISIBLE) | (classes == PIXEL_HIDDEN))
+    if not len(rows):
+        raise ValueError("the object mask is empty: no width for the depth prior")
+    width_px = max(cols.max() - cols.min() + 1, rows.max() - rows.min() + 1)
+    width_m = width_px / intrinsics.fx * z_c
+    z = placement.metric_points()[..., 2]
+    return np.abs(z - z_c) <= 0.5 * depth_ratio * width_m
+
+
 def lifted_evidence(
-    object_mask: Any, hand_mask: Any | None, intrinsics: Intrinsics, placement: GridPlacement
+    object_mask: Any,
+    hand_mask: Any | None,
+    intrinsics: Intrinsics,
+    placement: GridPlacement,
+    anchor: Any | None = None,
 ) -> np.ndarray:
     """The lifted mask evidence of one view (module docstring).
 
@@ -124,11 +182,19 @@ def lifted_evidence(
         Of the (rectified) image the masks belong to.
     placement : GridPlacement
         The grid, in the camera frame [m].
+    anchor : (N, 3) array_like or None
+        :func:`depth_anchor`'s points (contacts, else fingertips; camera frame [m]): adds the
+        ``depth_prior`` channel. None: the four mask channels only.
 
     Returns
     -------
-    (4, R, R, R) float32
-        Channels :data:`LIFTED_CHANNELS`, values in {0, 1}, ``[z, y, x]``.
+    (4, R, R, R) or (5, R, R, R) float32
+        Channels :data:`LIFTED_CHANNELS` (then :data:`DEPTH_PRIOR_CHANNEL`), values in
+        {0, 1}, ``[z, y, x]``.
     """
-    return lift_pixel_classes(pixel_classes(object_mask, hand_mask, intrinsics), intrinsics,
-                              placement)
+    classes = pixel_classes(object_mask, hand_mask, intrinsics)
+    lifted = lift_pixel_classes(classes, intrinsics, placement)
+    if anchor is None:
+        return lifted
+    band = depth_prior_band(classes, intrinsics, placement, anchor)
+    return np.concatenate([lifted, band[None].astype(np.float32)])

@@ -34,7 +34,7 @@ import trimesh
 
 from physgen_ros.geometry.camera import Intrinsics
 from physgen_ros.geometry.grid import DEFAULT_PADDING_VOXELS, GridPlacement
-from physgen_ros.geometry.lifted import lifted_evidence
+from physgen_ros.geometry.lifted import depth_anchor, lifted_evidence
 from physgen_ros.geometry.placement import placement_from_masks
 from physgen_ros.geometry.render import SceneItem, render
 from physgen_ros.geometry.sdf import sdf_to_mesh
@@ -302,14 +302,15 @@ class Reconstructor:
         cond_images = build_conditioning(
             rgb, obj_mask, hand_mask & ~obj_mask, box_px, self.flow.cfg.image.canvas
         )
-        # the function the data engine and training call on a stored sample's masks
-        lifted = (
-            lifted_evidence(obj_mask, hand_mask, obs.intrinsics, placement)
-            if self.flow.cfg.lifted
-            else None
-        )
-        hand_sdf = self.hand.posed_sdf_numpy(q, placement, camera_T_root)
         contacts = self._contacts(obs, link_tfs)
+        # the function the data engine and training call on a stored sample's masks; the
+        # depth prior (a model with the fifth channel) is anchored on the contacts, else the
+        # fingertips, as there and as the geometric baseline
+        lifted = None
+        if self.flow.cfg.lifted:
+            anchor = depth_anchor(contacts, tips) if self.flow.cfg.lifted_depth_prior else None
+            lifted = lifted_evidence(obj_mask, hand_mask, obs.intrinsics, placement, anchor)
+        hand_sdf = self.hand.posed_sdf_numpy(q, placement, camera_T_root)
         used_touch = len(contacts) > 0 and bool(placement.contains(contacts).any())
         # A tactile source reporting no contact is still touch ("nothing is touched": the
         # no-contact T, as in training); no tactile source at all bypasses the touch encoder.

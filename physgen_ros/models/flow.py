@@ -157,13 +157,14 @@ class TimestepEmbedder(nn.Module):
 
 
 class LiftedEncoder(nn.Module):
-    """Lifted evidence ``(N, 4, R, R, R)`` → tokens ``(N, L, width)`` on the latent-token lattice.
+    """Lifted evidence ``(N, 4 or 5, R, R, R)`` → tokens ``(N, L, width)`` on the latent-token
+    lattice (``cfg.lifted_in_channels``: the depth-prior channel is the fifth).
 
     Strided 3D convs down to the latent resolution (``TouchEncoder``'s form), patchified like
     the latents, then a zero-initialised linear: at init the tokens are exactly zero.
     """
 
-    def __init__(self, cfg: FlowConfig, in_channels: int = 4) -> None:
+    def __init__(self, cfg: FlowConfig, in_channels: int | None = None) -> None:
         super().__init__()
         down = cfg.lifted_resolution // cfg.latent_resolution
         if cfg.lifted_resolution % cfg.latent_resolution or down & (down - 1):
@@ -172,8 +173,8 @@ class LiftedEncoder(nn.Module):
                 f"the latent resolution {cfg.latent_resolution}"
             )
         self.cfg = cfg
-        self.in_channels = in_channels
-        self.body = TouchEncoder(in_channels, cfg.lifted_channels, down)
+        self.in_channels = cfg.lifted_in_channels if in_channels is None else in_channels
+        self.body = TouchEncoder(self.in_channels, cfg.lifted_channels, down)
         self.proj = nn.Linear(cfg.lifted_channels * cfg.patch_size**3, cfg.width)
 
     def init_weights(self) -> None:
@@ -326,8 +327,9 @@ class FlowTransformer(nn.Module):
         x_{0,h} ``(N, 8, 16, 16, 16)``; ``touch`` T = [C, D] ``(N, 2, 64, 64, 64)``. Streams a
         config disables (vision-only, no-touch) ignore their inputs, so one data pipeline
         serves every ablation; ``hand_latent=None`` skips the hand stream, ``touch=None`` uses
-        x_{0,h} alone. ``lifted`` ``(N, 4, 64, 64, 64)`` (``physgen_ros.geometry.lifted``) is
-        required by a model with the lifted stream and ignored by one without.
+        x_{0,h} alone. ``lifted`` ``(N, 4 or 5, 64, 64, 64)`` (``physgen_ros.geometry.lifted``;
+        ``cfg.lifted_in_channels``) is required by a model with the lifted stream and ignored
+        by one without.
         """
         tokens, bias = self.image_encoder(image, object_mask, hand_mask)  # (N, Li, Ci), (N, Li)
         hand = None
@@ -423,6 +425,28 @@ def guided_velocity(
     v = model.velocity(torch.cat([x_t, x_t]), torch.cat([t, t]), cat_conditions(cond, uncond))
     v_cond, v_uncond = v[:n], v[n:]
     return (1.0 + weight) * v_cond - weight * v_uncond
+
+
+LIFTED_FIRST_CONV = "lifted_encoder.body.body.0.weight"
+
+
+def widen_lifted_inputs(model: FlowTransformer, state: dict[str, torch.Tensor]) -> dict:
+    """``state`` with its lifted encoder's first conv given zero weights for the input channels
+    ``model`` reads beyond the state's (a four-channel model loaded into one with the depth
+    prior): the widened model then computes exactly what the state's did, and the new
+    channel's weights learn from there (their gradient is not zero). Other states unchanged.
+    """
+    old = state.get(LIFTED_FIRST_CONV)
+    if old is None or model.lifted_encoder is None:
+        return state
+    want = model.lifted_encoder.in_channels
+    if old.shape[1] > want:
+        raise ValueError(f"the state's lifted encoder reads {old.shape[1]} channels, this model "
+                         f"{want}: a depth-prior model cannot start a model without it")
+    if old.shape[1] == want:
+        return state
+    pad = old.new_zeros((old.shape[0], want - old.shape[1], *old.shape[2:]))
+    return {**state, LIFTED_FIRST_CONV: torch.cat([old, pad], dim=1)}
 
 
 def load_image_stream_state(model: FlowTransformer, state: dict[str, torch.Tensor]) -> None:

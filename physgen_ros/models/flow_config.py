@@ -28,6 +28,9 @@ class FlowConfig:
     lifted: bool = False  # the lifted mask-evidence stream (models.flow); off = paper
     lifted_channels: int = 16
     lifted_resolution: int = 64
+    # session 14 (issue 14): a fifth lifted channel, the baseline's depth prior
+    # (geometry.lifted.depth_prior_band); False: the four mask channels of sessions 8-13
+    lifted_depth_prior: bool = False
     image: ImageEncoderConfig = field(default_factory=ImageEncoderConfig)
     hand: HandTouchConfig = field(default_factory=HandTouchConfig)
 
@@ -39,6 +42,11 @@ class FlowConfig:
             raise ValueError(f"width {self.width} not divisible by {self.heads} heads")
         if self.time_embed_dim % 2:
             raise ValueError(f"time_embed_dim must be even, got {self.time_embed_dim}")
+
+    @property
+    def lifted_in_channels(self) -> int:
+        """Channels of the lifted volume this model reads (geometry.lifted)."""
+        return 5 if self.lifted_depth_prior else 4
 
     @property
     def num_tokens(self) -> int:

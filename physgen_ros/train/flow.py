@@ -55,7 +55,12 @@ from physgen_ros.inference.physics import (
     time_weighted_mean,
 )
 from physgen_ros.models.checkpoint import load_checkpoint
-from physgen_ros.models.flow import FlowTransformer, drop_condition, load_image_stream_state
+from physgen_ros.models.flow import (
+    FlowTransformer,
+    drop_condition,
+    load_image_stream_state,
+    widen_lifted_inputs,
+)
 from physgen_ros.models.flow_matching import estimate_x0, flow_loss, training_pair
 from physgen_ros.models.precision import autocast, check_precision
 from physgen_ros.models.vae import StructureVAE
@@ -186,14 +191,18 @@ def build_flow_model(cfg: FlowTrainConfig, vae: StructureVAE) -> FlowTransformer
         mine, theirs = dataclasses.replace(model.cfg, hand=init.cfg.hand), init.cfg
         if not theirs.lifted:  # a lifted stream may start (zero-initialised) on such a model
             mine = dataclasses.replace(mine, lifted=False, lifted_channels=theirs.lifted_channels,
-                                       lifted_resolution=theirs.lifted_resolution)
+                                       lifted_resolution=theirs.lifted_resolution,
+                                       lifted_depth_prior=theirs.lifted_depth_prior)
+        elif mine.lifted_depth_prior and not theirs.lifted_depth_prior:
+            # the depth-prior channel starts at zero weight (widen_lifted_inputs)
+            mine = dataclasses.replace(mine, lifted_depth_prior=False)
         if mine != theirs:
             raise ValueError(
                 f"init_from {cfg.init_from}: its model config differs from this one outside "
                 f"the hand stream (was {theirs}, now {model.cfg}); use the same preset and sizes"
             )
         try:
-            load_image_stream_state(model, init.state_dict())
+            load_image_stream_state(model, widen_lifted_inputs(model, init.state_dict()))
         except RuntimeError as exc:  # shape mismatches
             raise ValueError(f"init_from {cfg.init_from}: {exc}") from exc
     return model
@@ -229,6 +238,7 @@ def train_flow(cfg: FlowTrainConfig, dist_info: DistInfo) -> tuple[FitResult, di
             need_hand_sdf,
             cfg.pretrain_masks,
             model.cfg.lifted,
+            model.cfg.lifted_depth_prior,
         )
 
     train_set = examples(cfg.data.train, cfg.data.train_latents)
@@ -274,7 +284,7 @@ def validate_checkpoint(cfg: FlowTrainConfig, flow: str | Path) -> dict:
     val_set = FlowExamples(
         cfg.data.val, cfg.data.val_latents, vae_id, cfg.stage, vae.cfg.resolution,
         model.cfg.image.canvas, cfg.physics and cfg.loss.hand_sdf == "stored",
-        cfg.pretrain_masks, model.cfg.lifted,
+        cfg.pretrain_masks, model.cfg.lifted, model.cfg.lifted_depth_prior,
     )
     objective = FlowObjective(model.to(device), vae, cfg.loss, cfg.physics, 0, cfg.precision)
     terms = evaluate(objective, val_set, cfg.data, cfg.seed, DistInfo(device=device))

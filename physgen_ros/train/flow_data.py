@@ -17,7 +17,7 @@ from torch.utils.data import Dataset
 from physgen_ros.data.storage import ShardedDataset
 from physgen_ros.geometry.camera import Intrinsics
 from physgen_ros.geometry.grid import GridPlacement
-from physgen_ros.geometry.lifted import lifted_evidence
+from physgen_ros.geometry.lifted import depth_anchor, lifted_evidence
 from physgen_ros.touch.contacts import touch_tensor
 from physgen_ros.train.flow_config import STAGES
 from physgen_ros.train.latents import check_latents
@@ -44,7 +44,8 @@ class FlowExamples(Dataset):
     VAE resolution R, and (``hand_sdf=True``) ``hand_sdf`` ``(1, R, R, R)``; with
     ``lifted=True`` (both stages) ``lifted`` ``(4, R, R, R)``, the lifted mask evidence of the
     sample's raw masks, intrinsics and placement (``physgen_ros.geometry.lifted``, the function the
-    live path calls).
+    live path calls); ``(5, R, R, R)`` with ``lifted_depth_prior`` (the depth prior around
+    the sample's contacts, else its fingertips).
 
     Parameters
     ----------
@@ -70,6 +71,7 @@ class FlowExamples(Dataset):
         hand_sdf: bool = True,
         masks: bool = True,
         lifted: bool = False,
+        lifted_depth_prior: bool = False,
     ) -> None:
         if not roots:
             raise ValueError("no dataset folders given")
@@ -79,6 +81,7 @@ class FlowExamples(Dataset):
             raise ValueError(f"stage must be one of {STAGES}, got {stage!r}")
         self.stage, self.resolution, self.canvas = stage, int(resolution), int(canvas)
         self.with_hand_sdf, self.masks, self.lifted = bool(hand_sdf), bool(masks), bool(lifted)
+        self.depth_prior = bool(lifted_depth_prior)
         self.sets = [ShardedDataset(r) for r in roots]
         self.latents = [
             check_latents(lr, ds, vae_id) for lr, ds in zip(latent_roots, self.sets, strict=True)
@@ -115,7 +118,8 @@ class FlowExamples(Dataset):
             out["hand_mask"] = _pool_to(m_h, self.canvas, where)
         placement = GridPlacement.from_dict({**meta["placement"], "resolution": self.resolution})
         if self.lifted:
-            out["lifted"] = torch.from_numpy(sample_lifted_evidence(arrays, meta, placement))
+            out["lifted"] = torch.from_numpy(
+                sample_lifted_evidence(arrays, meta, placement, self.depth_prior))
         if self.stage == "finetune":
             if "hand_latent" not in lat:
                 raise ValueError(f"{where}: no hand latent (a grasp sample without hand_sdf?)")
@@ -128,11 +132,37 @@ class FlowExamples(Dataset):
 
 
 def sample_lifted_evidence(
-    arrays: dict[str, np.ndarray], meta: dict, placement: GridPlacement
+    arrays: dict[str, np.ndarray], meta: dict, placement: GridPlacement, depth_prior: bool = False
 ) -> np.ndarray:
     """The lifted evidence of a stored sample (raw masks, intrinsics; ``placement`` at the
     resolution wanted): the same :func:`~physgen_ros.geometry.lifted.lifted_evidence` call as the
-    live path's."""
+    live path's. ``depth_prior``: with the fifth channel, anchored as the live path anchors
+    it (the contacts, else the fingertips of the stored joints and ``camera_T_root``)."""
+    anchor = None
+    if depth_prior:
+        contacts = arrays.get("contact_points")
+        tips = None
+        if contacts is None or not len(contacts):
+            tips = _fingertips(meta)
+        anchor = depth_anchor(contacts, tips)
     return lifted_evidence(
-        arrays["object_mask"], arrays.get("hand_mask"), Intrinsics(**meta["intrinsics"]), placement
+        arrays["object_mask"], arrays.get("hand_mask"), Intrinsics(**meta["intrinsics"]),
+        placement, anchor,
     )
+
+
+_HANDS: dict[str, Any] = {}
+
+
+def _fingertips(meta: dict) -> np.ndarray:
+    """Camera-frame fingertips of a stored grasp sample (its hand's FK, cached per name)."""
+    from physgen_ros.hand.model import HandModel
+
+    if "joints" not in meta or "camera_T_root" not in meta:
+        raise ValueError("a sample without contacts needs joints and camera_T_root for the "
+                         "depth prior's fingertips")
+    name = meta.get("hand", "icub_left_hand_mk3")
+    if name not in _HANDS:
+        _HANDS[name] = HandModel.from_description(name)
+    return _HANDS[name].fingertip_positions(
+        dict(meta["joints"]), np.asarray(meta["camera_T_root"])).numpy()

@@ -1,12 +1,20 @@
 """Lifted mask evidence against closed forms: a sphere's silhouette cone, a voxel behind the
-hand, voxels outside the image."""
+hand, voxels outside the image, the depth-prior band of a square silhouette."""
 
 import numpy as np
 import pytest
 
 from physgen_ros.geometry.camera import Intrinsics
 from physgen_ros.geometry.grid import GridPlacement
-from physgen_ros.geometry.lifted import LIFTED_CHANNELS, lifted_evidence
+from physgen_ros.geometry.lifted import (
+    LIFTED_CHANNELS,
+    PIXEL_FREE,
+    PIXEL_HIDDEN,
+    PIXEL_VISIBLE,
+    depth_anchor,
+    depth_prior_band,
+    lifted_evidence,
+)
 
 INTR = Intrinsics.from_fov(160, 120, 60.0)
 CENTRE = np.array([0.01, -0.005, 0.4])
@@ -104,3 +112,51 @@ def test_bad_masks_are_refused():
     with pytest.raises(ValueError, match="hand mask"):
         lifted_evidence(good, np.zeros((10, 10)), INTR, placement)
     assert len(LIFTED_CHANNELS) == 4
+
+
+def test_the_depth_prior_is_a_slab_as_deep_as_the_silhouette_is_wide():
+    # a 20-px-wide, 12-px-tall object region (visible + hidden pixels) and an anchor at
+    # z_c = 0.4 m: the band is |z - z_c| <= 0.5 * 20 / fx * z_c, whatever x and y are
+    classes = np.full((INTR.height, INTR.width), PIXEL_FREE, np.uint8)
+    classes[50:62, 70:85] = PIXEL_VISIBLE
+    classes[50:62, 85:90] = PIXEL_HIDDEN
+    anchor = np.array([[0.0, 0.0, 0.38], [0.01, 0.0, 0.42]])
+    placement = GridPlacement(CENTRE, 0.08, np.eye(3), 32)
+    band = depth_prior_band(classes, INTR, placement, anchor)
+    z = placement.metric_points()[..., 2]
+    half = 0.5 * 20 / INTR.fx * 0.4
+    assert band.shape == (32, 32, 32) and band.dtype == bool
+    np.testing.assert_array_equal(band, np.abs(z - 0.4) <= half)
+    assert 0 < band.sum() < band.size  # the grid reaches past the slab on both sides
+    # depth_ratio scales it; the hand outside the hull adds no width
+    np.testing.assert_array_equal(depth_prior_band(classes, INTR, placement, anchor, 2.0),
+                                  np.abs(z - 0.4) <= 2 * half)
+
+
+def test_the_depth_anchor_is_the_contacts_else_the_fingertips():
+    contacts, tips = np.array([[0.0, 0.0, 0.4]]), np.array([[0.0, 0.0, 0.5], [0, 0, 0.6]])
+    np.testing.assert_array_equal(depth_anchor(contacts, tips), contacts)
+    np.testing.assert_array_equal(depth_anchor(np.zeros((0, 3)), tips), tips)
+    np.testing.assert_array_equal(depth_anchor(None, tips), tips)
+    with pytest.raises(ValueError, match="neither"):
+        depth_anchor(np.zeros((0, 3)), None)
+    with pytest.raises(ValueError, match="behind the camera"):
+        depth_anchor(np.array([[0.0, 0.0, -0.3]]))
+    with pytest.raises(ValueError, match="non-finite"):
+        depth_anchor(np.array([[0.0, np.nan, 0.3]]))
+
+
+def test_with_an_anchor_the_lifted_volume_gains_the_depth_prior_channel():
+    placement = GridPlacement(CENTRE, 0.08, np.eye(3), 32)
+    sphere = _sphere_mask(INTR, CENTRE, RADIUS)
+    four = lifted_evidence(sphere, None, INTR, placement)
+    five = lifted_evidence(sphere, None, INTR, placement, anchor=CENTRE[None])
+    assert five.shape == (5, 32, 32, 32) and five.dtype == np.float32
+    np.testing.assert_array_equal(five[:4], four)
+    # the sphere's silhouette, back-projected at its centre's depth, is about its diameter
+    z = placement.metric_points()[..., 2]
+    inside = np.abs(z - CENTRE[2]) < RADIUS * 0.9
+    outside = np.abs(z - CENTRE[2]) > RADIUS * 1.15
+    assert (five[4][inside] == 1).all() and (five[4][outside] == 0).all()
+    with pytest.raises(ValueError, match="empty"):
+        lifted_evidence(np.zeros_like(sphere), None, INTR, placement, anchor=CENTRE[None])

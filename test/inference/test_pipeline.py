@@ -237,3 +237,13 @@ def test_lifted_models_get_the_data_engines_lifted_evidence(setup):
     # the visible cone and the seen-free space are both there, and channels exclude each other
     assert r.lifted[0].sum() > 0 and r.lifted[2].sum() > 0 and r.lifted.sum(0).max() == 1
     assert rec.reconstruct(obs).lifted is None  # the paper's model has no lifted stream
+    # with the depth-prior channel (session 14): the same volume both ways, anchored on the
+    # same contacts
+    prior_flow = FlowTransformer(replace(flow_tiny(), lifted=True, lifted_depth_prior=True))
+    prior_rec = Reconstructor(rec.vae, prior_flow, rec.hand, rec.sensors, rec.cfg)
+    r5 = prior_rec.reconstruct(obs)
+    assert r5.lifted.shape == (5, 64, 64, 64)
+    np.testing.assert_array_equal(r5.lifted[:4], r.lifted)
+    engine5 = sample_lifted_evidence(arrays, meta, r5.placement, depth_prior=True)
+    np.testing.assert_array_equal(r5.lifted, engine5.astype(np.uint8))
+    assert 0 < r5.lifted[4].sum() < r5.lifted[4].size

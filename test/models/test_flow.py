@@ -15,6 +15,7 @@ from physgen_ros.models.flow import (
     guided_velocity,
     load_image_stream_state,
     null_condition,
+    widen_lifted_inputs,
 )
 from physgen_ros.models.flow_config import FLOW_PRESETS, FlowConfig, flow_tiny, with_ablation
 from physgen_ros.models.flow_matching import estimate_x0, flow_loss, training_pair
@@ -169,6 +170,32 @@ def test_the_lifted_stream_leaves_the_paper_model_unchanged_at_init():
         lifted.encode(**inputs)
     with pytest.raises(ValueError, match="lifted evidence must be"):
         lifted.encode(**inputs, lifted=torch.zeros(N, 3, 64, 64, 64))
+
+
+def test_the_depth_prior_channel_starts_at_zero_weight_on_a_four_channel_model():
+    # session 14: a trained four-channel lifted model widened to read the depth prior computes
+    # exactly what it did, whatever the fifth channel holds, and the new weights learn
+    four = _wake(_model(replace(flow_tiny(), lifted=True), seed=1), seed=4, hand=True)
+    with torch.no_grad():
+        for p in four.lifted_encoder.parameters():
+            p.normal_(std=0.05)
+    five = _model(replace(flow_tiny(), lifted=True, lifted_depth_prior=True), seed=2)
+    assert five.lifted_encoder.in_channels == 5 and five.cfg.lifted_in_channels == 5
+    load_image_stream_state(five, widen_lifted_inputs(five, four.state_dict()))
+    inputs = _inputs(four.cfg)
+    x_t, t = _x_t()
+    lifted4 = _lifted()
+    band = (torch.rand(N, 1, 64, 64, 64, generator=torch.Generator().manual_seed(9)) > 0.5)
+    v4 = four(x_t, t, four.encode(**inputs, lifted=lifted4))
+    v5 = five(x_t, t, five.encode(**inputs, lifted=torch.cat([lifted4, band.float()], 1)))
+    assert torch.equal(v5, v4)
+    v5.square().sum().backward()
+    assert five.lifted_encoder.body.body[0].weight.grad[:, 4].abs().sum() > 0
+    # a five-channel state cannot start a four-channel model; other states pass unchanged
+    with pytest.raises(ValueError, match="depth-prior model cannot start"):
+        widen_lifted_inputs(four, five.state_dict())
+    same = four.state_dict()
+    assert widen_lifted_inputs(four, same) is same
 
 
 def test_batch_samples_are_independent():

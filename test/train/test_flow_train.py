@@ -418,6 +418,27 @@ def test_the_lifted_stream_trains_in_both_stages(world, tmp_path):
         load_checkpoint(world["vae"])[0],
     )
     assert warm.lifted_encoder.proj.weight.abs().sum() == 0
+    # the depth-prior channel (session 14) starts on a four-channel lifted model at zero weight
+    prior_cfg = _cfg(world, tmp_path, "finetune", "model.lifted=true",
+                     "model.lifted_depth_prior=true", f"init_from={pre['checkpoint']}",
+                     f"out={tmp_path / 'p5'}")
+    prior = build_flow_model(prior_cfg, load_checkpoint(world["vae"])[0])
+    first = prior.lifted_encoder.body.body[0].weight
+    torch.testing.assert_close(first[:, :4], model.lifted_encoder.body.body[0].weight)
+    assert first[:, 4].abs().sum() == 0
+    ft5 = FlowExamples([world["grasp"]], [b / "grasp_lat"], vae_id, "finetune", 16, 32,
+                       lifted=True, lifted_depth_prior=True)
+    item5 = ft5[1]
+    assert item5["lifted"].shape == (5, 16, 16, 16)
+    torch.testing.assert_close(item5["lifted"][:4], item["lifted"])
+    anchor = arrays["contact_points"]
+    want5 = lifted_evidence(arrays["object_mask"], arrays["hand_mask"], INTRINSICS, placement,
+                            anchor)
+    torch.testing.assert_close(item5["lifted"], torch.from_numpy(want5))
+    tuned5 = main(prior_cfg)
+    assert np.isfinite(tuned5["val_loss"])
+    five, _ = load_checkpoint(tuned5["checkpoint"], expected_kind="flow_transformer")
+    assert five.cfg.lifted_depth_prior and five.lifted_encoder.in_channels == 5
 
 
 def test_flow_val_scores_a_checkpoint_as_the_run_logged_it(world, tmp_path):
