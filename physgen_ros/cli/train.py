@@ -1,5 +1,5 @@
-"""``physgen train vae | encode | flow | flow-val | distill | ship | vae-iou``: training and
-shipping.
+"""``physgen train vae | encode | flow | flow-val | reflow-pairs | distill | ship | vae-iou``:
+training and shipping.
 """
 
 from __future__ import annotations
@@ -45,6 +45,18 @@ def _cmd_train(args: argparse.Namespace) -> int:
         from physgen_ros.train.flow_config import load_flow_config
 
         cfg = load_flow_config(args.config, args.overrides)
+        if args.what == "reflow-pairs":
+            from physgen_ros.inference.sampler import SamplerConfig
+            from physgen_ros.train.config import read_config_file
+            from physgen_ros.train.reflow import pairs_main
+
+            if not args.flow:
+                raise ValueError("physgen train reflow-pairs needs --flow (the teacher)")
+            sampler = SamplerConfig()
+            if args.inference:
+                sampler = SamplerConfig.from_dict(read_config_file(args.inference)["sampler"])
+            print(json.dumps(pairs_main(cfg, args.flow, sampler, args.views_per_shard)))
+            return 0
         if args.what == "flow-val":
             from physgen_ros.train.flow import validate_checkpoint
 
@@ -65,10 +77,13 @@ def add_train(sub: argparse._SubParsersAction) -> None:
     train = sub.add_parser("train", help="train a model (resumes from its out folder)")
     train.add_argument(
         "what",
-        choices=("vae", "encode", "flow", "flow-val", "distill", "ship", "vae-iou"),
+        choices=("vae", "encode", "flow", "flow-val", "reflow-pairs", "distill", "ship",
+                 "vae-iou"),
         help="vae; encode (pre-encode a flow config's datasets to latents); flow; flow-val "
         "(a --flow checkpoint's held-out terms on the config's validation set, as the run "
-        "logs them); distill (a small decoder for the guidance's gradients, trained to imitate "
+        "logs them); reflow-pairs (the --flow teacher's (noise, sample) pairs for a flow config's "
+        "data.train_pairs, sampled with --inference's sampler: train/reflow.py); distill (a small "
+        "decoder for the guidance's gradients, trained to imitate "
         "the VAE's); ship (assemble a Stage A folder from a VAE and a flow checkpoint); "
         "vae-iou (a VAE checkpoint's occupancy IoU on --set FOLDER:KEY sets)",
     )
@@ -86,9 +101,12 @@ def add_train(sub: argparse._SubParsersAction) -> None:
         metavar="FOLDER:KEY",
         help="vae-iou: an SDF set, e.g. datasets/grasp_test:hand_sdf (repeatable)",
     )
+    train.add_argument("--views-per-shard", type=int, default=8,
+                       help="reflow-pairs: views of each source shard given a pair")
     train.add_argument("--n", type=int, default=80, help="vae-iou: examples per set, spread evenly")
     train.add_argument(
-        "--inference", help="ship: inference defaults (config/stage_a_inference.yaml)"
+        "--inference", help="ship: inference defaults (config/stage_a_inference.yaml); "
+        "reflow-pairs: the teacher's sampler (its `sampler:` section)"
     )
     train.add_argument(
         "--guidance-decoder", help="ship: a distilled guidance decoder (physgen train distill)"

@@ -204,6 +204,10 @@ class ShardedDataset(Dataset):
         """Metadata of sample ``idx`` without touching its arrays."""
         return self._meta[idx]
 
+    def locate(self, idx: int) -> tuple[int, int]:
+        """``(shard number, row in that shard)`` of sample ``idx``."""
+        return self._index[idx]
+
     def __getitem__(self, idx: int) -> tuple[dict[str, np.ndarray], dict]:
         if not -len(self) <= idx < len(self):
             raise IndexError(f"sample {idx} out of range for {len(self)} samples")

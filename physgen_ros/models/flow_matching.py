@@ -118,11 +118,16 @@ def training_pair(
     sigma_min: float = SIGMA_MIN,
     mean: float = TIME_MEAN,
     std: float = TIME_STD,
+    eps: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
     """Draw (t, ε) for a batch of latents and return ``(x_t, t, target, ε)``.
 
-    Times are drawn before noise, so one seed fixes both in a fixed order.
+    Times are drawn before noise, so one seed fixes both in a fixed order. ``eps``: the noise
+    paired with ``x0`` (reflow, ``train/reflow.py``) instead of a fresh draw.
     """
     t = sample_time(x0.shape[0], generator, mean, std, device=x0.device).to(x0.dtype)
-    eps = sample_noise(tuple(x0.shape), generator, device=x0.device).to(x0.dtype)
+    if eps is None:
+        eps = sample_noise(tuple(x0.shape), generator, device=x0.device).to(x0.dtype)
+    elif eps.shape != x0.shape:
+        raise ValueError(f"paired noise {tuple(eps.shape)} does not match x0 {tuple(x0.shape)}")
     return interpolate(x0, eps, t, sigma_min), t, velocity_target(x0, eps, sigma_min), eps

@@ -117,7 +117,9 @@ class FlowObjective(nn.Module):
             raise ValueError("FlowObjective needs an explicit torch.Generator (seeded)")
         cfg = self.loss_cfg
         x0 = batch["x0"]  # (N, C, r, r, r)
-        x_t, t, target, _ = training_pair(x0, generator, cfg.sigma_min, cfg.time_mean, cfg.time_std)
+        # reflow examples carry the noise their x0 was sampled from (train/reflow.py)
+        x_t, t, target, _ = training_pair(x0, generator, cfg.sigma_min, cfg.time_mean,
+                                          cfg.time_std, batch.get("eps"))
         amp = autocast(self.precision, x0.device)  # model forwards only; losses in float32
         with amp:
             cond = self.model.encode(
@@ -227,7 +229,8 @@ def train_flow(cfg: FlowTrainConfig, dist_info: DistInfo) -> tuple[FitResult, di
         raise ValueError("data.train: give at least one dataset folder")
     need_hand_sdf = cfg.physics and cfg.loss.hand_sdf == "stored"
 
-    def examples(roots: Sequence[str], latents: Sequence[str]) -> FlowExamples:
+    def examples(roots: Sequence[str], latents: Sequence[str],
+                 pairs: Sequence[str] = ()) -> FlowExamples:
         return FlowExamples(
             roots,
             latents,
@@ -239,9 +242,12 @@ def train_flow(cfg: FlowTrainConfig, dist_info: DistInfo) -> tuple[FitResult, di
             cfg.pretrain_masks,
             model.cfg.lifted,
             model.cfg.lifted_depth_prior,
+            pairs,
         )
 
-    train_set = examples(cfg.data.train, cfg.data.train_latents)
+    # reflow pairs (train/reflow.py) replace the training targets only: validation stays the
+    # plain flow-matching loss on real latents, the yardstick every model is scored on
+    train_set = examples(cfg.data.train, cfg.data.train_latents, cfg.data.train_pairs)
     val_set = examples(cfg.data.val, cfg.data.val_latents) if cfg.data.val else None
     # 5. Train; the EMA weights are exported to cfg.out/model and scored on val_set.
     start = _start_update(cfg)

@@ -115,6 +115,9 @@ class FlowDataConfig(DataConfig):
     train_latents: tuple[str, ...] = ()
     val_latents: tuple[str, ...] = ()
     encode_batch_size: int = 8
+    # reflow (issue 15, train/reflow.py): one pairs folder per train folder; the examples are
+    # then the views with a pair, x0 the teacher's sample and ε its noise. Empty: plain FM.
+    train_pairs: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -127,6 +130,9 @@ class FlowDataConfig(DataConfig):
                 )
         if self.encode_batch_size < 1:
             raise ValueError(f"data.encode_batch_size must be ≥ 1, got {self.encode_batch_size}")
+        if self.train_pairs and len(self.train_pairs) != len(self.train):
+            raise ValueError(f"data.train_pairs must name one pairs folder per data.train folder "
+                             f"({len(self.train)}), got {len(self.train_pairs)}")
 
     def pairs(self) -> list[tuple[str, str]]:
         """Every (dataset folder, latent folder), train then val."""

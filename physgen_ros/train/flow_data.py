@@ -21,6 +21,7 @@ from physgen_ros.geometry.lifted import depth_anchor, lifted_evidence
 from physgen_ros.touch.contacts import touch_tensor
 from physgen_ros.train.flow_config import STAGES
 from physgen_ros.train.latents import check_latents
+from physgen_ros.train.reflow import ReflowPairs, pair_noise
 
 
 def _pool_to(x: torch.Tensor, size: int, where: str) -> torch.Tensor:
@@ -72,6 +73,7 @@ class FlowExamples(Dataset):
         masks: bool = True,
         lifted: bool = False,
         lifted_depth_prior: bool = False,
+        pair_roots: Sequence[str | Path] = (),
     ) -> None:
         if not roots:
             raise ValueError("no dataset folders given")
@@ -94,7 +96,15 @@ class FlowExamples(Dataset):
                         f"{ds.root}: {other} of {len(ds)} samples are not grasp "
                         "scenes; finetuning needs hands and contacts"
                     )
-        self.index = [(d, i) for d, ds in enumerate(self.sets) for i in range(len(ds))]
+        self.pairs = None
+        if pair_roots:
+            if len(pair_roots) != len(roots):
+                raise ValueError(f"{len(roots)} dataset folders but {len(pair_roots)} "
+                                 "pairs folders")
+            self.pairs = [ReflowPairs(p, ds, vae_id) for p, ds in zip(pair_roots, self.sets,
+                                                                       strict=True)]
+        self.index = [(d, i) for d, ds in enumerate(self.sets) for i in range(len(ds))
+                      if self.pairs is None or i in self.pairs[d]]
 
     def __len__(self) -> int:
         return len(self.index)
@@ -113,6 +123,10 @@ class FlowExamples(Dataset):
             "x0": torch.from_numpy(lat["object_latent"].astype(np.float32)),
             "image": _pool_to(image, self.canvas, where),
         }
+        if self.pairs is not None:  # reflow: the teacher's sample and the noise it came from
+            x0, seed = self.pairs[d][i]
+            out["x0"] = torch.from_numpy(x0)
+            out["eps"] = pair_noise(seed, x0.shape)
         if self.masks or self.stage == "finetune":
             out["object_mask"] = _pool_to(m_o, self.canvas, where)
             out["hand_mask"] = _pool_to(m_h, self.canvas, where)

@@ -1,4 +1,5 @@
-"""Flow training: latent sidecars, examples, the objective's physics terms, pretrain → finetune."""
+"""Flow training: latent sidecars, examples, the objective's physics terms, pretrain → finetune,
+reflow pairs."""
 
 import json
 
@@ -10,7 +11,9 @@ from physgen_ros.data.storage import ShardedDataset, shard_paths, write_shard
 from physgen_ros.geometry.camera import Intrinsics
 from physgen_ros.geometry.grid import GridPlacement
 from physgen_ros.geometry.lifted import lifted_evidence
+from physgen_ros.inference.sampler import GuidanceConfig, SamplerConfig, sample
 from physgen_ros.models.checkpoint import load_checkpoint, save_checkpoint
+from physgen_ros.models.flow_matching import training_pair
 from physgen_ros.models.precision import autocast, resolve_precision
 from physgen_ros.models.vae import StructureVAE, VAEConfig
 from physgen_ros.train.config import load_config
@@ -29,6 +32,14 @@ from physgen_ros.train.latents import (
     read_latents_header,
     same_encoder,
     vae_fingerprint,
+)
+from physgen_ros.train.reflow import (
+    ReflowPairs,
+    evenly_spread,
+    pair_noise,
+    pair_seed,
+    pairs_main,
+    teacher_latents,
 )
 
 CANVAS = 64  # stored canvas; the tiny model's is 32 (pooled ×2)
@@ -453,3 +464,104 @@ def test_flow_val_scores_a_checkpoint_as_the_run_logged_it(world, tmp_path):
     with pytest.raises(ValueError, match="no validation set"):
         no_val = _cfg(world, tmp_path, "finetune", "data.val=[]", "data.val_latents=[]")
         validate_checkpoint(no_val, run["checkpoint"])
+
+
+# ---------------------------------------------------------------------------- reflow (issue 15)
+# train/reflow.py: the teacher is the deployed sampler, pairs resume and are checked, and a
+# flow run trains on them (here beside the tiny world the module builds).
+
+SAMPLER = SamplerConfig(steps=6, guidance=GuidanceConfig(enabled=False), precision="fp32")
+
+
+def _teacher(world, tmp_path):
+    """A tiny finetuning flow model with every weight moved off its init (non-zero velocity)."""
+    cfg = _cfg(world, tmp_path, "finetune")
+    vae = load_checkpoint(world["vae"])[0]
+    torch.manual_seed(3)
+    flow = build_flow_model(cfg, vae)
+    with torch.no_grad():
+        for p in flow.parameters():
+            p.add_(0.05 * torch.randn_like(p))
+    return cfg, vae, flow.eval().requires_grad_(False)
+
+
+def _cond(flow, items):
+    batch = {k: torch.stack([it[k] for it in items]) for k in items[0]}
+    with torch.no_grad():
+        return flow.encode(batch["image"], batch["object_mask"], batch["hand_mask"],
+                           batch["hand_latent"], batch["touch"]), batch["x0"].shape[1:]
+
+
+def test_the_teacher_is_the_sampler_without_guidance_batched_or_not(world, tmp_path):
+    _, vae, flow = _teacher(world, tmp_path)
+    ex = FlowExamples([world["grasp"]], [world["base"] / "grasp_lat"],
+                      vae_fingerprint(world["vae"]), "finetune", 16, 32, hand_sdf=False)
+    items = [ex[0], ex[3]]
+    seeds = [11, 12]
+    cond, shape = _cond(flow, items)
+    noise = torch.stack([pair_noise(s, shape) for s in seeds])
+    both = teacher_latents(flow, cond, noise, SAMPLER)
+    assert both.abs().max() > 0 and not torch.allclose(both[0], both[1])
+    for j, s in enumerate(seeds):
+        one, _ = _cond(flow, [items[j]])
+        ref = sample(flow, vae, one, SAMPLER, [s]).latents[0]
+        torch.testing.assert_close(both[j], ref, rtol=1e-5, atol=1e-5)
+    with pytest.raises(ValueError, match="Euler"):
+        teacher_latents(flow, cond, noise, SamplerConfig(solver="heun"))
+
+
+def test_views_and_seeds_are_chosen_deterministically():
+    assert evenly_spread(10, 3) == [0, 4, 9] and evenly_spread(2, 8) == [0, 1]
+    assert evenly_spread(5, 0) == []
+    assert pair_seed("ffffffff00") == 0x7FFFFFFF and pair_seed("0000000a") == 10
+    torch.testing.assert_close(pair_noise(5, (2, 3)), pair_noise(5, (2, 3)))
+    assert not torch.equal(pair_noise(5, (2, 3)), pair_noise(6, (2, 3)))
+
+
+def test_pairs_resume_are_checked_and_train_a_flow_model(world, tmp_path):
+    _, _, flow = _teacher(world, tmp_path)
+    teacher_dir = save_checkpoint(tmp_path / "teacher", flow)
+    pairs_dir = tmp_path / "pairs"
+    rcfg = _cfg(world, tmp_path, "finetune", f"data.train_pairs=[{pairs_dir}]",
+                "loss.p_uncond=0", f"out={tmp_path / 'student'}")
+    first = pairs_main(rcfg, teacher_dir, SAMPLER, views_per_shard=1)
+    assert first[0]["pairs"] == 2 and first[0]["made_shards"] == 2  # 2 shards of 2 views
+    again = pairs_main(rcfg, teacher_dir, SAMPLER, views_per_shard=1)
+    assert again[0]["skipped_shards"] == 2 and again[0]["made_shards"] == 0
+
+    # the examples are the views with a pair: x0 the teacher's sample, ε its noise
+    vae_id = vae_fingerprint(world["vae"])
+    ex = FlowExamples([world["grasp"]], [world["base"] / "grasp_lat"], vae_id, "finetune",
+                      16, 32, hand_sdf=False, pair_roots=[pairs_dir])
+    assert len(ex) == 2
+    pairs = ReflowPairs(pairs_dir, ex.sets[0], vae_id)
+    j = ex.index[1][1]
+    item = ex[1]
+    latent, seed = pairs[j]
+    torch.testing.assert_close(item["x0"], torch.from_numpy(latent))
+    torch.testing.assert_close(item["eps"], pair_noise(seed, latent.shape))
+    cond, _ = _cond(flow, [ex[1]])
+    want = teacher_latents(flow, cond, item["eps"][None], SAMPLER)[0]
+    torch.testing.assert_close(item["x0"], want, rtol=1e-3, atol=2e-3)  # stored float16
+    x_t, t, target, eps = training_pair(item["x0"][None], torch.Generator().manual_seed(0),
+                                        eps=item["eps"][None])
+    assert torch.equal(eps[0], item["eps"])  # the pair's noise, not a fresh draw
+    torch.testing.assert_close(x_t, (1 - t) * item["x0"][None] + (1e-5 + (1 - 1e-5) * t)
+                               * item["eps"][None])
+    torch.testing.assert_close(target, (1 - 1e-5) * item["eps"][None] - item["x0"][None])
+
+    # a student trains on them (validation stays plain flow matching on real latents)
+    run = main(rcfg)
+    assert run["train_examples"] == 2 and np.isfinite(run["val_loss"])
+
+    # stale pairs are refused: another teacher, a sample that no longer matches
+    other = flow.__class__(flow.cfg)
+    other_dir = save_checkpoint(tmp_path / "other", other)
+    with pytest.raises(ValueError, match="another teacher"):
+        pairs_main(rcfg, other_dir, SAMPLER, views_per_shard=1)
+    meta_path = pairs_dir / "shard_00000.json"
+    doc = json.loads(meta_path.read_text())
+    doc["samples"][0]["source"] = "0" * 16
+    meta_path.write_text(json.dumps(doc))
+    with pytest.raises(ValueError, match="does not match"):
+        ReflowPairs(pairs_dir, ex.sets[0], vae_id)
