@@ -3,6 +3,8 @@
 # reuses an existing reference run, runs the variants cheapest first, and can be split):
 #   nohup scripts/study_cost.sh > runs/study_cost.log 2>&1 &
 #   REFERENCE=runs/eval_shipped VARIANTS="heun6_distilled_i1 heun8_distilled_i2" scripts/study_cost.sh
+#   FLOW=runs/flow_reflow/model VARIANTS=reflow6_distilled_i2 ... (a student: FLOW is the flow
+#   model the variants ship with; default the shipped one)
 # 1. distils the guidance decoder (config/train_guidance_decoder.yaml; needs the grasp latents
 #    of datasets/grasp_train_s6.latents and datasets/grasp_val.latents, scripts/run_session.sh
 #    makes them; resumes, and returns at once when its steps are done);
@@ -45,6 +47,10 @@ declare -A PATCH=(
   # (decoder named: since session 13 the shipped defaults say distilled)
   [heun6_full_i2]='{"steps": 6, "solver": "heun", "guidance": {"decoder": "full", "start_step": 1, "interval": 2}}'
   [heun10_distilled_i2]='{"steps": 10, "solver": "heun", "guidance": {"decoder": "distilled", "start_step": 2, "interval": 2}}'
+  # session 14: a reflowed student (FLOW=runs/flow_reflow/model; config/train_flow_reflow.yaml):
+  # one transformer call a step (no CFG), config/stage_a_inference_reflow.yaml's schedule
+  [reflow6_distilled_i2]='{"steps": 6, "cfg_strength": 0.0, "guidance": {"decoder": "distilled", "start_step": 1, "interval": 2}}'
+  [reflow8_distilled_i3]='{"steps": 8, "cfg_strength": 0.0, "guidance": {"decoder": "distilled", "start_step": 1, "interval": 3}}'
 )
 ALL="heun6_distilled_i2 heun6_distilled_i1 heun8_distilled_i2 heun6_full_i2 heun10_distilled_i2 euler12_distilled_i2 euler25_distilled"  # cheapest first
 REFERENCE=${REFERENCE:-}
@@ -62,7 +68,7 @@ for key, value in patch.items():
         cfg["sampler"][key] = value
 yaml.safe_dump(cfg, open(out, "w"))
 PY
-  physgen train ship --vae $STAGE/vae --flow $STAGE/flow --out $OUT/stage_a_$name \
+  physgen train ship --vae $STAGE/vae --flow ${FLOW:-$STAGE/flow} --out $OUT/stage_a_$name \
     --inference $OUT/$name.yaml --guidance-decoder ${GUIDE:-runs/guidance_decoder_next/model} > /dev/null || exit 1
   physgen eval --config config/eval_ours.yaml --checkpoint $OUT/stage_a_$name \
     --out $OUT/eval_$name > $OUT/eval_$name.log 2>&1 || { log "eval $name failed"; exit 1; }
@@ -72,7 +78,7 @@ PY
 done
 {
   echo "Reference: $REFERENCE (ours)"
-  for name in $ALL; do
+  for name in $ALL reflow6_distilled_i2 reflow8_distilled_i3; do  # students only when named
     [ -f $OUT/eval_$name/records.json ] || continue
     echo "## $name ($(python -c "import json; b = json.load(open('$OUT/bench_$name.json')); print(round(b.get('gflop_per_run', float('nan')), 1), 'GFLOP')" 2>/dev/null))"
     physgen compare $REFERENCE $OUT/eval_$name
