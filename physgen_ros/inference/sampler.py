@@ -165,6 +165,11 @@ class SamplerConfig:
         return cls(**d)
 
 
+def seed_noise(seed: int, shape: tuple[int, ...]) -> torch.Tensor:
+    """The initial noise ε ``shape`` = (C, r, r, r) of seed ``seed`` (also reflow's pairs)."""
+    return torch.randn((1, *shape), generator=torch.Generator().manual_seed(int(seed)))[0]
+
+
 def time_grid(steps: int, shift: float) -> torch.Tensor:
     """``steps + 1`` times from 1 to 0 with the warp t' = s t / (1 + (s − 1) t)."""
     t = torch.linspace(1.0, 0.0, steps + 1, dtype=torch.float64)
@@ -303,10 +308,7 @@ def sample(
     t0 = time.perf_counter()
     k = len(seeds)
     c, r = flow.cfg.latent_channels, flow.cfg.latent_resolution
-    noise = [
-        torch.randn((1, c, r, r, r), generator=torch.Generator().manual_seed(int(s))) for s in seeds
-    ]
-    x = torch.cat(noise)
+    x = torch.stack([seed_noise(s, (c, r, r, r)) for s in seeds])
     amp = resolve_precision(cfg.precision, x.device)  # once: auto probes the machine
     with torch.no_grad(), autocast(amp, x.device):
         cond = flow.with_kv_cache(cond)  # the condition's K/V projections, once (issue 15)

@@ -45,7 +45,7 @@ import torch
 from tqdm import tqdm
 
 from physgen_ros.data.storage import DATASET_FILE, ShardedDataset
-from physgen_ros.inference.sampler import SamplerConfig, time_grid
+from physgen_ros.inference.sampler import SamplerConfig, seed_noise, time_grid
 from physgen_ros.models.checkpoint import load_checkpoint, read_checkpoint_config
 from physgen_ros.models.flow import FlowCondition, FlowTransformer, guided_velocity, null_condition
 from physgen_ros.models.precision import autocast, resolve_precision
@@ -61,8 +61,8 @@ def pair_seed(digest: str) -> int:
 
 
 def pair_noise(seed: int, shape: Sequence[int]) -> torch.Tensor:
-    """ε of one view, ``shape`` = (C, r, r, r), drawn as ``sampler.sample`` draws seed ``seed``."""
-    return torch.randn((1, *shape), generator=torch.Generator().manual_seed(int(seed)))[0]
+    """ε of one view, ``shape`` = (C, r, r, r): the draw ``sampler.sample`` makes for ``seed``."""
+    return seed_noise(seed, tuple(shape))
 
 
 def teacher_latents(
