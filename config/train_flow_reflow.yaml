@@ -38,7 +38,7 @@ optim:
   grad_clip: 1.0
   ema_decay: 0.999
 schedule:
-  steps: 2000
+  steps: 1000         # session 15: ~3 passes over 1240 pairs (4 views x 310 objects), fits the session beside issue 14
   warmup: 100
   decay: cosine
   min_lr_ratio: 0.1

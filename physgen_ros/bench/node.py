@@ -10,7 +10,13 @@ realistic rates — camera group 15 Hz, joint_states and tactile 100 Hz — and 
 - ``trigger_to_marker_ms_*``: from calling ``~/reconstruct`` to the Marker arriving at the
   probe (raw bytes, no deserialisation), ``repeats`` times, 1 s apart, while the inputs keep
   streaming;
-- ``peak_rss_mb``: the node process's peak resident memory (``VmHWM``) at the end.
+- ``peak_rss_mb``: the node process's peak resident memory (``VmHWM``) at the end;
+- ``offline_ms_median``: the same reconstruction (same sample, model and sampler settings)
+  called directly in this process, without ROS, before the node starts and after it stops,
+  and ``trigger_over_offline``: the node's trigger → Marker median over it. Issue 15's target
+  (≤ 1.3) compares the two; measured in one run they share the machine's moment (session 15
+  saw the same machine's K = 1 time drift 2.4-3.6 s within minutes, so a ratio to another
+  run's figure is noise).
 
 The model is the given checkpoint, else the shipped one; without a shipped checkpoint the
 node runs tiny untrained models (written to a temporary checkpoint) and ``model`` says so:
@@ -85,6 +91,28 @@ def bench_sample() -> tuple[Any, Any, dict, dict]:
     return hand, sensors, arrays, meta
 
 
+def offline_reference(
+    path: Path, params: dict[str, Any], arrays: dict, meta: dict, repeats: int
+) -> list[float]:
+    """Milliseconds of ``repeats`` direct ``Reconstructor.reconstruct`` calls (after one warm-up)
+    on the bench sample, with the node's sampler settings: the floor the node is measured
+    against. The model is freed afterwards (the node runs in another process)."""
+    import gc
+
+    from physgen_ros.bench.benchmark import time_calls
+    from physgen_ros.data.samples import sample_observation
+    from physgen_ros.inference.pipeline import Reconstructor
+    from physgen_ros.nodes.parameters import PARAMETERS, configure_reconstructor
+
+    rec = Reconstructor.from_checkpoint(str(path))
+    configure_reconstructor(rec, {**PARAMETERS, **params})
+    obs = sample_observation(arrays, meta)
+    times = time_calls(lambda: rec.reconstruct(obs), repeats, warmup=1).tolist()
+    del rec, obs
+    gc.collect()
+    return times
+
+
 def _node_command() -> list[str]:
     """The console script beside this interpreter (or on PATH); else the same via ``-c``."""
     script = Path(sys.executable).with_name("reconstruction_node")
@@ -122,7 +150,8 @@ def bench_node(
     """Benchmark the reconstruction node in its own process; one flat dict (a JSON line).
 
     Keys: ``trigger_to_marker_ms_median``/``_min``/``_max``, ``service_ms_median`` (until the
-    service answered), ``idle_cpu_percent`` (of one core, over ``idle_s`` of streaming inputs),
+    service answered), ``offline_ms_median`` / ``offline_ms`` / ``trigger_over_offline`` (the
+    same reconstruction without ROS, before and after the node), ``idle_cpu_percent`` (of one core, over ``idle_s`` of streaming inputs),
     ``peak_rss_mb``, ``faces`` (of the last mesh), ``node_exit_code`` (after SIGINT),
     ``node_log_tail`` (the end of the node's output when that code is not 0, else empty),
     ``model`` (which checkpoint, or the tiny untrained fallback), ``steps`` (None: the
@@ -175,6 +204,10 @@ def bench_node(
             1_000_000,
             CAMERA_FRAME,
         )
+
+        # the floor, before the node starts (and again after it stops)
+        offline = offline_reference(path, params, arrays, meta, repeats)
+        _log(time.monotonic(), f"offline reconstruct: {[round(t) for t in offline]} ms")
 
         # Step 3: the node in its own process, in a namespace of its own
         namespace = f"/physgen_bench_{os.getpid()}"
@@ -240,6 +273,11 @@ def bench_node(
             # what the node printed, kept only when it did not shut down cleanly (CI saw an
             # exit code 1 once in session 12 with nothing to say why)
             node_log_tail = "" if exit_code == 0 else _tail(log_path, 4000)
+        offline += offline_reference(path, params, arrays, meta, repeats)
+        _log(t_start, f"offline reconstruct after the node: {[round(t) for t in offline]} ms")
+
+    trigger_ms = float(np.median(latencies))
+    offline_ms = float(np.median(offline))
 
     return {
         "bench": "node",
@@ -247,10 +285,13 @@ def bench_node(
         "steps": steps,
         "repeats": repeats,
         "node_params": dict(node_params or {}),
-        "trigger_to_marker_ms_median": round(float(np.median(latencies)), 1),
+        "trigger_to_marker_ms_median": round(trigger_ms, 1),
         "trigger_to_marker_ms_min": round(float(np.min(latencies)), 1),
         "trigger_to_marker_ms_max": round(float(np.max(latencies)), 1),
         "service_ms_median": round(float(np.median(service_ms)), 1),
+        "offline_ms_median": round(offline_ms, 1),
+        "offline_ms": [round(t, 1) for t in offline],
+        "trigger_over_offline": round(trigger_ms / offline_ms, 2),
         "idle_cpu_percent": round(idle_cpu, 1),
         "idle_window_s": round(t1 - t0, 2),
         "input_rates_hz": {"camera": CAMERA_HZ, "joint_states": JOINTS_HZ, "tactile": TACTILE_HZ},
