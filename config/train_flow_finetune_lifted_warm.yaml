@@ -38,7 +38,7 @@ optim:
   grad_clip: 1.0
   ema_decay: 0.999
 schedule:
-  steps: 2000         # session 15: from the session-14 model (2000 steps, shipped), one thread beside the reflow run (2.6 s a step); set per session (STATUS)
+  steps: 2000         # session 15: 1750 of 2000 planned (2.3-2.6 s a step, one thread beside the reflow run), shipped; set per session (STATUS)
   warmup: 100
   decay: cosine
   min_lr_ratio: 0.1
