@@ -25,6 +25,7 @@ then the timings are the node's overhead with a mesh of untrained size, not the 
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import shutil
@@ -106,9 +107,9 @@ def offline_reference(
 
     rec = Reconstructor.from_checkpoint(str(path))
     configure_reconstructor(rec, {**PARAMETERS, **params})
-    obs = sample_observation(arrays, meta)
-    times = time_calls(lambda: rec.reconstruct(obs), repeats, warmup=1).tolist()
-    del rec, obs
+    call = functools.partial(rec.reconstruct, sample_observation(arrays, meta))
+    times = time_calls(call, repeats, warmup=1).tolist()
+    del rec, call
     gc.collect()
     return times
 
@@ -151,7 +152,8 @@ def bench_node(
 
     Keys: ``trigger_to_marker_ms_median``/``_min``/``_max``, ``service_ms_median`` (until the
     service answered), ``offline_ms_median`` / ``offline_ms`` / ``trigger_over_offline`` (the
-    same reconstruction without ROS, before and after the node), ``idle_cpu_percent`` (of one core, over ``idle_s`` of streaming inputs),
+    same reconstruction without ROS, before and after the node),
+    ``idle_cpu_percent`` (of one core, over ``idle_s`` of streaming inputs),
     ``peak_rss_mb``, ``faces`` (of the last mesh), ``node_exit_code`` (after SIGINT),
     ``node_log_tail`` (the end of the node's output when that code is not 0, else empty),
     ``model`` (which checkpoint, or the tiny untrained fallback), ``steps`` (None: the
