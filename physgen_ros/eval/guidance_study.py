@@ -35,8 +35,9 @@ from physgen_ros.inference.sampler import SamplerConfig
 def parse_setting(spec: str, base: SamplerConfig) -> tuple[str, SamplerConfig]:
     """``name=key:value,key:value`` → (name, base with guidance fields replaced).
 
-    Keys are GuidanceConfig fields, or the sampler's ``steps`` and ``solver`` (``euler`` or
-    ``heun``); ``refine:1`` turns hand refinement on; ``decoder`` takes ``full|distilled``.
+    Keys are GuidanceConfig fields, or the sampler's ``steps``, ``solver`` (``euler`` or
+    ``heun``), ``cfg_strength`` and ``time_shift``; ``refine:1`` turns hand refinement on;
+    ``decoder`` takes ``full|distilled``.
     """
     name, _, body = spec.partition("=")
     if not name or not body:
@@ -48,6 +49,8 @@ def parse_setting(spec: str, base: SamplerConfig) -> tuple[str, SamplerConfig]:
             sampler["steps"] = int(value)
         elif key == "solver":
             sampler["solver"] = value
+        elif key in ("cfg_strength", "time_shift"):  # the sampler's, not the guidance's
+            sampler[key] = float(value)
         elif key == "decoder":
             guidance["decoder"] = value
         elif key == "refine":

@@ -21,6 +21,9 @@ def test_parse_setting_replaces_guidance_fields():
     assert cfg.guidance.rho == base.guidance.rho  # untouched fields keep the base's
     _, heun = parse_setting("h=solver:heun,steps:8,decoder:distilled", base)
     assert heun.solver == "heun" and heun.steps == 8 and heun.guidance.decoder == "distilled"
+    _, cfg3 = parse_setting("c=cfg_strength:3,time_shift:2", base)
+    assert cfg3.cfg_strength == 3.0 and cfg3.time_shift == 2.0
+    assert cfg3.guidance == base.guidance  # sampler fields, not guidance ones
     for bad in ("noequals", "x=", "x=bogus:1", "x=solver:rk4", "x=decoder:tiny"):
         with pytest.raises((ValueError, TypeError)):
             parse_setting(bad, base)
