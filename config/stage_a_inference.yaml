@@ -6,7 +6,13 @@ seed: 42
 sampler:
   steps: 25              # TRELLIS
   time_shift: 3.0        # TRELLIS
-  cfg_strength: 5.0      # TRELLIS, inside cfg_interval
+  cfg_strength: 2.0      # session 15 (issue 14): TRELLIS's 5.0 was too strong for this model. On
+                         # 16 grasp_val views (eval/guidance_study.py; never the test views) CD
+                         # 0.0202 / 0.0192 / 0.0177 / 0.0175 and interpenetration 5.04 / 3.58 /
+                         # 2.36 / 1.60 cm³ at CFG 7 / 5 / 3 / 2; then paired on the 40 views of
+                         # config/eval_ours.yaml against 5.0: CD 0.0206 -> 0.0162*, Voxel-IoU
+                         # 0.270 -> 0.295*, interpenetration 1.85 -> 1.38 (docs/results.md,
+                         # "Session 15"). Below 2 not tried. Inside cfg_interval, as TRELLIS.
   cfg_interval: [0.5, 1.0]
   precision: auto        # bf16 only where measured faster on this CPU (models/precision.py)
   guidance:
