@@ -40,7 +40,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from physgen_ros.bench.benchmark import machine_info
+from physgen_ros.bench.benchmark import machine_info, time_calls
 from physgen_ros.bench.node_probe import CAMERA_HZ, JOINTS_HZ, TACTILE_HZ, Probe
 
 CAMERA_FRAME = "camera_color_optical_frame"
@@ -92,26 +92,17 @@ def bench_sample() -> tuple[Any, Any, dict, dict]:
     return hand, sensors, arrays, meta
 
 
-def offline_reference(
-    path: Path, params: dict[str, Any], arrays: dict, meta: dict, repeats: int
-) -> list[float]:
-    """Milliseconds of ``repeats`` direct ``Reconstructor.reconstruct`` calls (after one warm-up)
-    on the bench sample, with the node's sampler settings: the floor the node is measured
-    against. The model is freed afterwards (the node runs in another process)."""
-    import gc
-
-    from physgen_ros.bench.benchmark import time_calls
+def offline_call(path: Path, params: dict[str, Any], arrays: dict, meta: dict) -> Any:
+    """A no-argument call of ``Reconstructor.reconstruct`` on the bench sample with the node's
+    sampler settings, timed before the node starts and after it stops: the floor the node is
+    measured against. Loaded once; the model stays idle in this process while the node runs."""
     from physgen_ros.data.samples import sample_observation
     from physgen_ros.inference.pipeline import Reconstructor
     from physgen_ros.nodes.parameters import PARAMETERS, configure_reconstructor
 
     rec = Reconstructor.from_checkpoint(str(path))
     configure_reconstructor(rec, {**PARAMETERS, **params})
-    call = functools.partial(rec.reconstruct, sample_observation(arrays, meta))
-    times = time_calls(call, repeats, warmup=1).tolist()
-    del rec, call
-    gc.collect()
-    return times
+    return functools.partial(rec.reconstruct, sample_observation(arrays, meta))
 
 
 def _node_command() -> list[str]:
@@ -208,7 +199,8 @@ def bench_node(
         )
 
         # the floor, before the node starts (and again after it stops)
-        offline = offline_reference(path, params, arrays, meta, repeats)
+        call = offline_call(path, params, arrays, meta)
+        offline = time_calls(call, repeats, warmup=1).tolist()
         _log(time.monotonic(), f"offline reconstruct: {[round(t) for t in offline]} ms")
 
         # Step 3: the node in its own process, in a namespace of its own
@@ -275,7 +267,8 @@ def bench_node(
             # what the node printed, kept only when it did not shut down cleanly (CI saw an
             # exit code 1 once in session 12 with nothing to say why)
             node_log_tail = "" if exit_code == 0 else _tail(log_path, 4000)
-        offline += offline_reference(path, params, arrays, meta, repeats)
+        offline += time_calls(call, repeats, warmup=0).tolist()
+        del call
         _log(t_start, f"offline reconstruct after the node: {[round(t) for t in offline]} ms")
 
     trigger_ms = float(np.median(latencies))
