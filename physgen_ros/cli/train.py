@@ -55,7 +55,9 @@ def _cmd_train(args: argparse.Namespace) -> int:
             sampler = SamplerConfig()
             if args.inference:
                 sampler = SamplerConfig.from_dict(read_config_file(args.inference)["sampler"])
-            print(json.dumps(pairs_main(cfg, args.flow, sampler, args.views_per_shard)))
+            i, n = (int(v) for v in args.part.split("/"))
+            print(json.dumps(pairs_main(cfg, args.flow, sampler, args.views_per_shard,
+                                        part=(i, n))))
             return 0
         if args.what == "flow-val":
             from physgen_ros.train.flow import validate_checkpoint
@@ -103,6 +105,9 @@ def add_train(sub: argparse._SubParsersAction) -> None:
     )
     train.add_argument("--views-per-shard", type=int, default=8,
                        help="reflow-pairs: views of each source shard given a pair")
+    train.add_argument("--part", default="0/1", metavar="I/N",
+                       help="reflow-pairs: only source shards numbered I mod N (N processes "
+                       "share one pairs folder)")
     train.add_argument("--n", type=int, default=80, help="vae-iou: examples per set, spread evenly")
     train.add_argument(
         "--inference", help="ship: inference defaults (config/stage_a_inference.yaml); "

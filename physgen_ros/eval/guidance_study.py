@@ -55,7 +55,7 @@ def parse_setting(spec: str, base: SamplerConfig) -> tuple[str, SamplerConfig]:
             guidance["decoder"] = value
         elif key == "refine":
             sampler["refine"] = replace(base.refine, enabled=bool(int(value)))
-        elif key in ("start_step", "interval"):
+        elif key in ("start_step", "interval", "final_contact_steps"):
             guidance[key] = int(value)
         elif key in ("enabled", "normalize", "project_contact"):
             guidance[key] = bool(int(value))

@@ -77,6 +77,23 @@ def physics_boxes(hand_sdf: torch.Tensor, contacts: torch.Tensor) -> list[Box | 
     return [bounding_box(m[0]) for m in needed]
 
 
+def decoded_contact_term(decoder: Decoder, z: torch.Tensor, contacts: torch.Tensor) -> torch.Tensor:
+    """L_C per sample ``(N,)`` of the SDF ``decoder`` makes of ``z``, decoding only the box of
+    each sample's contact voxels (models/region_decode.py: the same values as the full
+    decode's); zero for a sample without contacts. The final contact correction's term
+    (sampler.py), far cheaper than :func:`decoded_physics_terms` whose box spans the hand."""
+    boxes = [bounding_box(m[0] > 0) for m in contacts]
+    crops = decode_boxes(decoder, z, boxes, contacts.shape[-1])
+    out = []
+    for i, (box, crop) in enumerate(zip(boxes, crops, strict=True)):
+        if box is None:
+            out.append(z.new_zeros(()))
+            continue
+        where = (slice(i, i + 1), slice(None), *box.slices)
+        out.append(contact_loss_per_sample(crop.float(), contacts[where])[0])
+    return torch.stack(out)
+
+
 def decoded_physics_terms(
     decoder: Decoder,
     z: torch.Tensor,

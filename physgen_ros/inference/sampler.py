@@ -54,6 +54,16 @@ x̂0 = (1 − σ_min) x_k − s(t_k) v. Choices where the paper is vague (stated
   two-point distribution (test_sampler.py) Heun 8 / 13 beats Euler 15 / 25 at equal calls,
   but Heun 4 loses to Euler 8: its last step, a plain Euler step to t = 0 (the velocity at
   t = 0 is stiff), spans [0.5, 0] on the warped 4-step grid. Unchanged default: Euler.
+- Final contact correction (beyond the paper, session 16, issue 15): a few-step sampler
+  gets few fresh guidance gradients, and its surface ends ~1 voxel off the touched points
+  (contact residual 5.2 mm for the 6-step student on grasp_val, 2.8 for 25 steps). With
+  ``final_contact_steps`` = n > 0, n Polyak steps on the final latent x (= x̂0 at t = 0)
+  follow the loop: x ← x − γ L_C / ‖∇L_C‖² ∇L_C, the step that removes the fraction γ of
+  L_C to first order (L_C's minimum is 0, so Polyak's step size needs no tuning of a
+  learning rate), its RMS capped at ``final_contact_max`` × RMS(x). ∇L_C goes through the
+  energy decoder on the contact voxels' box only (``decoded_contact_term``): far cheaper
+  than a guidance gradient, whose box spans the hand. L_NI is not in it: the contacts lie
+  on the hand's surface, so pulling the object's surface onto them does not push it in.
 """
 
 from __future__ import annotations
@@ -67,6 +77,7 @@ from physgen_ros.inference.hand_refine import HandPoseRefiner, HandRefineConfig
 from physgen_ros.inference.physics import (
     DEFAULT_TAU,
     contact_loss_per_sample,
+    decoded_contact_term,
     decoded_physics_terms,
     ni_loss_per_sample,
 )
@@ -112,6 +123,11 @@ class GuidanceConfig:
     # best-of-K (module docstring): "final" ranks the final decodes (every seed runs to the
     # end); "early" ranks the first guidance estimate and finishes only the best
     select: str = "final"
+    # beyond the paper (module docstring, "Final contact correction"): Polyak steps on the
+    # final latent for L_C alone; 0 is the paper's sampler
+    final_contact_steps: int = 0
+    final_contact_gamma: float = 0.5  # the fraction of the linearised L_C a step removes
+    final_contact_max: float = 0.05  # a step's RMS ≤ this × the latent's RMS
 
     def __post_init__(self) -> None:
         if self.select not in SELECTIONS:
@@ -125,6 +141,9 @@ class GuidanceConfig:
             raise ValueError("guidance eta, rho and start_step must be ≥ 0")
         if self.interval < 1:
             raise ValueError(f"guidance interval must be ≥ 1, got {self.interval}")
+        if self.final_contact_steps < 0 or self.final_contact_gamma < 0 \
+                or self.final_contact_max < 0:
+            raise ValueError("guidance final_contact_steps, _gamma and _max must be ≥ 0")
 
 
 @dataclass(frozen=True)
@@ -281,6 +300,30 @@ def _guidance_grads(
     return g_e, g_c, energy.detach(), None if sdf is None else sdf.detach()
 
 
+def _contact_correction(
+    decoder: Decoder, x: torch.Tensor, contacts: torch.Tensor, cfg: GuidanceConfig,
+    precision: str = "fp32",
+) -> torch.Tensor:
+    """``cfg.final_contact_steps`` Polyak steps on the final latents ``x`` (K, C, r, r, r) for
+    L_C alone (module docstring, "Final contact correction")."""
+    contacts = contacts.expand(x.shape[0], -1, -1, -1, -1)
+    for _ in range(cfg.final_contact_steps):
+        z = x.detach().requires_grad_(True)
+        with torch.enable_grad():
+            with autocast(precision, x.device):
+                l_c = decoded_contact_term(decoder, z, contacts)
+            l_c = l_c.float()
+            if not l_c.requires_grad:  # no contact anywhere: nothing to correct
+                return x
+            l_c.sum().backward()
+        g = z.grad.float()
+        norm2 = g.pow(2).flatten(1).sum(1).clamp(min=1e-20)
+        delta = (cfg.final_contact_gamma * l_c.detach() / norm2).reshape(-1, 1, 1, 1, 1) * g
+        cap = torch.clamp(cfg.final_contact_max * _rms(x) / _rms(delta), max=1.0)
+        x = x - cap * delta
+    return x
+
+
 def sample(
     flow: FlowTransformer,
     vae: StructureVAE,
@@ -391,6 +434,8 @@ def sample(
                 added = v - v_base  # θ where it was added this step, else 0
                 v = 0.5 * (v + v_next.float() + added)  # ((v + θ) + (v' + θ)) / 2
             x = x - (t - t_next) * v
+        if guided and g_cfg.final_contact_steps:
+            x = _contact_correction(energy_decoder, x, targets.contacts, g_cfg, amp)
         with autocast(amp, x.device):
             sdf = vae.decode(x)
         sdf = sdf.float()

@@ -142,13 +142,20 @@ def make_pairs(
     views_per_shard: int = 8,
     batch_size: int = 4,
     progress: bool = True,
+    part: tuple[int, int] = (0, 1),
 ) -> dict[str, Any]:
     """Write the pairs of ``examples`` (a one-folder :class:`~physgen_ros.train.flow_data.
     FlowExamples` giving the teacher's conditions) into ``out``; resumes.
 
     ``teacher``: :func:`teacher_fingerprint` of ``flow``'s checkpoint; ``vae_id``: the VAE the
-    latents belong to. Returns ``{"out", "pairs", "made_shards", "skipped_shards"}``.
+    latents belong to. ``part`` = (i, n): only the source shards whose number is i mod n, so n
+    processes (one a core) share a folder without making a shard twice (session 16: the pairs
+    were the longest wait of issue 15). Returns ``{"out", "pairs", "made_shards",
+    "skipped_shards"}`` of this part.
     """
+    i_part, n_part = part
+    if not (n_part >= 1 and 0 <= i_part < n_part):
+        raise ValueError(f"part must be i/n with 0 <= i < n, got {i_part}/{n_part}")
     out = Path(out)
     ds: ShardedDataset = examples.sets[0]
     header = {"kind": PAIRS_KIND, "format_version": PAIRS_VERSION,
@@ -161,7 +168,9 @@ def make_pairs(
         header_path.write_text(json.dumps(header, indent=2))
     by_shard: dict[int, list[int]] = {}
     for j in range(len(ds)):
-        by_shard.setdefault(ds.locate(j)[0], []).append(j)
+        shard = ds.locate(j)[0]
+        if shard % n_part == i_part:
+            by_shard.setdefault(shard, []).append(j)
     flow = flow.eval()
     made = skipped = pairs = 0
     for shard, rows in tqdm(sorted(by_shard.items()), desc=f"reflow {ds.root.name}",
@@ -251,6 +260,7 @@ class ReflowPairs:
 def pairs_main(
     cfg: Any, teacher_flow: str | Path, sampler: SamplerConfig, views_per_shard: int,
     batch_size: int = 4,
+    part: tuple[int, int] = (0, 1),
 ) -> list[dict[str, Any]]:
     """``physgen train reflow-pairs``: the pairs of every ``data.train`` folder of flow config
     ``cfg`` into its ``data.train_pairs`` folder, made by ``teacher_flow`` with ``sampler``."""
@@ -271,5 +281,5 @@ def pairs_main(
                                 lifted=flow.cfg.lifted,
                                 lifted_depth_prior=flow.cfg.lifted_depth_prior)
         results.append(make_pairs(examples, out, flow, teacher, vae_id, sampler,
-                                  views_per_shard, batch_size))
+                                  views_per_shard, batch_size, part=part))
     return results

@@ -93,3 +93,28 @@ def test_region_decoded_terms_equal_the_full_decodes_with_their_gradients():
     assert float(out[True][0][0]) > 0 and float(out[True][1][0]) > 0
     assert float(out[True][0][1]) == 0 and float(out[True][1][1]) == 0
     assert float(out[True][2][1].abs().max()) == 0
+
+
+def test_contact_term_on_the_contacts_box_equals_the_full_decodes():
+    """The final contact correction's L_C (contact voxels' box only) is the full decode's,
+    with its gradient; a sample without contacts gives zero."""
+    from physgen_ros.inference.physics import contact_loss_per_sample, decoded_contact_term
+    from physgen_ros.models.vae import StructureVAE, vae_tiny
+
+    torch.manual_seed(1)
+    vae = StructureVAE(vae_tiny()).eval().requires_grad_(False)
+    with torch.no_grad():
+        for p in vae.parameters():
+            p.normal_(0.0, 0.2)
+    contacts = torch.zeros(2, 1, 64, 64, 64)
+    contacts[0, 0, 40, 12:15, 30] = 1
+    contacts[0, 0, 5, 50, 60] = 1  # a second, far contact: one box holds both
+    z = torch.randn(2, 8, 16, 16, 16, generator=torch.Generator().manual_seed(6))
+    x_box, x_full = z.clone().requires_grad_(True), z.clone().requires_grad_(True)
+    box = decoded_contact_term(vae.decoder, x_box, contacts)
+    full = contact_loss_per_sample(vae.decoder(x_full), contacts)
+    box.sum().backward()
+    full.sum().backward()
+    torch.testing.assert_close(box.detach(), full.detach(), rtol=1e-4, atol=1e-6)
+    torch.testing.assert_close(x_box.grad, x_full.grad, rtol=1e-4, atol=1e-6)
+    assert float(box[0].detach()) > 0 and float(box[1].detach()) == 0

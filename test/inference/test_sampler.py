@@ -1,5 +1,7 @@
 """Guided Euler sampler on tiny models: the time grid, determinism, guidance lowers the energy."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import torch
@@ -236,3 +238,45 @@ def test_heun_is_closer_to_the_exact_path_than_euler_at_the_same_cost(models):
     assert error(200, "heun") < 1e-4
     with pytest.raises(ValueError, match="solver"):
         SamplerConfig(solver="rk4")
+
+
+def test_final_contact_correction_lowers_the_contact_energy_and_is_off_by_default(models):
+    """The Polyak steps on the final latent (sampler docstring, "Final contact correction"):
+    L_C falls with each step, the first step removes about γ of it (first order), the cap
+    bounds each step, and 0 steps (the default) is the paper's sampler unchanged."""
+    from physgen_ros.inference.physics import contact_loss_per_sample
+    from physgen_ros.inference.sampler import _contact_correction
+
+    flow, vae, cond, targets = models
+    base = GuidanceConfig(start_step=2, eta=3e-3, rho=0.05)
+    assert base.final_contact_steps == 0
+    plain = sample(flow, vae, cond, SamplerConfig(steps=4, guidance=base), [3], targets)
+    x = plain.latents
+
+    def l_c(z):
+        with torch.no_grad():
+            return float(contact_loss_per_sample(vae.decode(z), targets.contacts)[0])
+
+    before = l_c(x)
+    one = _contact_correction(vae.decoder, x, targets.contacts,
+                              GuidanceConfig(final_contact_steps=1, final_contact_gamma=0.5,
+                                             final_contact_max=10.0))
+    # a small step (γ = 0.5 of L_C to first order) on a smooth decoder: close to the line
+    assert before * 0.3 < l_c(one) < before * 0.8
+    three = _contact_correction(vae.decoder, x, targets.contacts,
+                                GuidanceConfig(final_contact_steps=3, final_contact_max=10.0))
+    assert l_c(three) < l_c(one)
+    capped = _contact_correction(vae.decoder, x, targets.contacts,
+                                 GuidanceConfig(final_contact_steps=1, final_contact_max=1e-3))
+    rms = lambda t: float(t.pow(2).mean().sqrt())  # noqa: E731
+    assert rms(capped - x) == pytest.approx(1e-3 * rms(x), rel=1e-3)
+    # no contacts: nothing moves
+    none = _contact_correction(vae.decoder, x, torch.zeros_like(targets.contacts),
+                               GuidanceConfig(final_contact_steps=2))
+    assert torch.equal(none, x)
+    # through sample(): the same seed, then corrected
+    cfg = SamplerConfig(steps=4, guidance=replace(base, final_contact_steps=2))
+    fixed = sample(flow, vae, cond, cfg, [3], targets)
+    assert float(fixed.contact[0]) < float(plain.contact[0])
+    with pytest.raises(ValueError, match="final_contact"):
+        GuidanceConfig(final_contact_steps=-1)

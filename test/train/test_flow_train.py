@@ -529,6 +529,20 @@ def test_pairs_resume_are_checked_and_train_a_flow_model(world, tmp_path):
     again = pairs_main(rcfg, teacher_dir, SAMPLER, views_per_shard=1)
     assert again[0]["skipped_shards"] == 2 and again[0]["made_shards"] == 0
 
+    # two processes share a folder by part (shard number mod n), each shard made once
+    split_dir = tmp_path / "pairs_split"
+    scfg = _cfg(world, tmp_path, "finetune", f"data.train_pairs=[{split_dir}]")
+    odd = pairs_main(scfg, teacher_dir, SAMPLER, views_per_shard=1, part=(1, 2))
+    assert odd[0]["made_shards"] == 1 and (split_dir / "shard_00001.json").is_file()
+    assert not (split_dir / "shard_00000.json").exists()
+    even = pairs_main(scfg, teacher_dir, SAMPLER, views_per_shard=1, part=(0, 2))
+    assert even[0]["made_shards"] == 1 and even[0]["skipped_shards"] == 0
+    for name in ("shard_00000.npz", "shard_00001.npz"):  # the same pairs as one process's
+        with np.load(split_dir / name) as a, np.load(pairs_dir / name) as b:
+            assert np.array_equal(a["latent"], b["latent"]) and np.array_equal(a["seed"], b["seed"])
+    with pytest.raises(ValueError, match="part"):
+        pairs_main(scfg, teacher_dir, SAMPLER, views_per_shard=1, part=(2, 2))
+
     # the examples are the views with a pair: x0 the teacher's sample, ε its noise
     vae_id = vae_fingerprint(world["vae"])
     ex = FlowExamples([world["grasp"]], [world["base"] / "grasp_lat"], vae_id, "finetune",
