@@ -77,21 +77,30 @@ def physics_boxes(hand_sdf: torch.Tensor, contacts: torch.Tensor) -> list[Box | 
     return [bounding_box(m[0]) for m in needed]
 
 
-def decoded_contact_term(decoder: Decoder, z: torch.Tensor, contacts: torch.Tensor) -> torch.Tensor:
-    """L_C per sample ``(N,)`` of the SDF ``decoder`` makes of ``z``, decoding only the box of
-    each sample's contact voxels (models/region_decode.py: the same values as the full
-    decode's); zero for a sample without contacts. The final contact correction's term
-    (sampler.py), far cheaper than :func:`decoded_physics_terms` whose box spans the hand."""
+def decoded_contact_terms(
+    decoder: Decoder, z: torch.Tensor, contacts: torch.Tensor, hand_sdf: torch.Tensor,
+    tau: float = DEFAULT_TAU,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """(L_C, L_NI on the box) per sample, each ``(N,)``, of the SDF ``decoder`` makes of ``z``,
+    decoding only the box of each sample's contact voxels (models/region_decode.py: the same
+    values as the full decode's). L_C is the full term; L_NI is :func:`ni_loss_per_sample`
+    over the hand-interior voxels inside that box only (the fingertips around the contacts),
+    for free since they are decoded anyway. Zeros for a sample without contacts. The final
+    contact correction's terms (sampler.py), far cheaper than :func:`decoded_physics_terms`,
+    whose box spans the whole hand."""
     boxes = [bounding_box(m[0] > 0) for m in contacts]
     crops = decode_boxes(decoder, z, boxes, contacts.shape[-1])
-    out = []
+    l_c, l_ni = [], []
     for i, (box, crop) in enumerate(zip(boxes, crops, strict=True)):
         if box is None:
-            out.append(z.new_zeros(()))
+            l_c.append(z.new_zeros(()))
+            l_ni.append(z.new_zeros(()))
             continue
         where = (slice(i, i + 1), slice(None), *box.slices)
-        out.append(contact_loss_per_sample(crop.float(), contacts[where])[0])
-    return torch.stack(out)
+        crop = crop.float()
+        l_c.append(contact_loss_per_sample(crop, contacts[where])[0])
+        l_ni.append(ni_loss_per_sample(crop, hand_sdf[where], tau)[0])
+    return torch.stack(l_c), torch.stack(l_ni)
 
 
 def decoded_physics_terms(

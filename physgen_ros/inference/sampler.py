@@ -61,9 +61,11 @@ x̂0 = (1 − σ_min) x_k − s(t_k) v. Choices where the paper is vague (stated
   follow the loop: x ← x − γ L_C / ‖∇L_C‖² ∇L_C, the step that removes the fraction γ of
   L_C to first order (L_C's minimum is 0, so Polyak's step size needs no tuning of a
   learning rate), its RMS capped at ``final_contact_max`` × RMS(x). ∇L_C goes through the
-  energy decoder on the contact voxels' box only (``decoded_contact_term``): far cheaper
-  than a guidance gradient, whose box spans the hand. L_NI is not in it: the contacts lie
-  on the hand's surface, so pulling the object's surface onto them does not push it in.
+  energy decoder on the contact voxels' box only (``decoded_contact_terms``): far cheaper
+  than a guidance gradient, whose box spans the hand. ``final_contact_lambda_ni`` > 0 adds
+  λ L_NI over the hand-interior voxels inside that box (the fingertips, decoded anyway),
+  so the pull onto the contacts does not push the object into them: E_c = L_C + λ L_NI_box
+  takes L_C's place in the step.
 """
 
 from __future__ import annotations
@@ -77,7 +79,7 @@ from physgen_ros.inference.hand_refine import HandPoseRefiner, HandRefineConfig
 from physgen_ros.inference.physics import (
     DEFAULT_TAU,
     contact_loss_per_sample,
-    decoded_contact_term,
+    decoded_contact_terms,
     decoded_physics_terms,
     ni_loss_per_sample,
 )
@@ -128,6 +130,8 @@ class GuidanceConfig:
     final_contact_steps: int = 0
     final_contact_gamma: float = 0.5  # the fraction of the linearised L_C a step removes
     final_contact_max: float = 0.05  # a step's RMS ≤ this × the latent's RMS
+    # λ of L_NI over the hand-interior voxels inside the contacts' box (0: L_C alone)
+    final_contact_lambda_ni: float = 0.0
 
     def __post_init__(self) -> None:
         if self.select not in SELECTIONS:
@@ -141,9 +145,10 @@ class GuidanceConfig:
             raise ValueError("guidance eta, rho and start_step must be ≥ 0")
         if self.interval < 1:
             raise ValueError(f"guidance interval must be ≥ 1, got {self.interval}")
-        if self.final_contact_steps < 0 or self.final_contact_gamma < 0 \
-                or self.final_contact_max < 0:
-            raise ValueError("guidance final_contact_steps, _gamma and _max must be ≥ 0")
+        if min(self.final_contact_steps, self.final_contact_gamma, self.final_contact_max,
+               self.final_contact_lambda_ni) < 0:
+            raise ValueError("guidance final_contact_steps, _gamma, _max and _lambda_ni must "
+                             "be ≥ 0")
 
 
 @dataclass(frozen=True)
@@ -301,24 +306,26 @@ def _guidance_grads(
 
 
 def _contact_correction(
-    decoder: Decoder, x: torch.Tensor, contacts: torch.Tensor, cfg: GuidanceConfig,
+    decoder: Decoder, x: torch.Tensor, targets: PhysicsTargets, cfg: GuidanceConfig,
     precision: str = "fp32",
 ) -> torch.Tensor:
     """``cfg.final_contact_steps`` Polyak steps on the final latents ``x`` (K, C, r, r, r) for
-    L_C alone (module docstring, "Final contact correction")."""
-    contacts = contacts.expand(x.shape[0], -1, -1, -1, -1)
+    E_c = L_C + λ L_NI on the contacts' box (module docstring, "Final contact correction")."""
+    k = x.shape[0]
+    contacts = targets.contacts.expand(k, -1, -1, -1, -1)
+    hand = targets.hand_sdf.expand(k, -1, -1, -1, -1)
     for _ in range(cfg.final_contact_steps):
         z = x.detach().requires_grad_(True)
         with torch.enable_grad():
             with autocast(precision, x.device):
-                l_c = decoded_contact_term(decoder, z, contacts)
-            l_c = l_c.float()
-            if not l_c.requires_grad:  # no contact anywhere: nothing to correct
+                l_c, l_ni = decoded_contact_terms(decoder, z, contacts, hand, cfg.tau)
+            energy = l_c.float() + cfg.final_contact_lambda_ni * l_ni.float()
+            if not energy.requires_grad:  # no contact anywhere: nothing to correct
                 return x
-            l_c.sum().backward()
+            energy.sum().backward()
         g = z.grad.float()
         norm2 = g.pow(2).flatten(1).sum(1).clamp(min=1e-20)
-        delta = (cfg.final_contact_gamma * l_c.detach() / norm2).reshape(-1, 1, 1, 1, 1) * g
+        delta = (cfg.final_contact_gamma * energy.detach() / norm2).reshape(-1, 1, 1, 1, 1) * g
         cap = torch.clamp(cfg.final_contact_max * _rms(x) / _rms(delta), max=1.0)
         x = x - cap * delta
     return x
@@ -435,7 +442,7 @@ def sample(
                 v = 0.5 * (v + v_next.float() + added)  # ((v + θ) + (v' + θ)) / 2
             x = x - (t - t_next) * v
         if guided and g_cfg.final_contact_steps:
-            x = _contact_correction(energy_decoder, x, targets.contacts, g_cfg, amp)
+            x = _contact_correction(energy_decoder, x, targets, g_cfg, amp)
         with autocast(amp, x.device):
             sdf = vae.decode(x)
         sdf = sdf.float()

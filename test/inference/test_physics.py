@@ -95,10 +95,14 @@ def test_region_decoded_terms_equal_the_full_decodes_with_their_gradients():
     assert float(out[True][2][1].abs().max()) == 0
 
 
-def test_contact_term_on_the_contacts_box_equals_the_full_decodes():
+def test_contact_terms_on_the_contacts_box_equal_the_full_decodes():
     """The final contact correction's L_C (contact voxels' box only) is the full decode's,
     with its gradient; a sample without contacts gives zero."""
-    from physgen_ros.inference.physics import contact_loss_per_sample, decoded_contact_term
+    from physgen_ros.inference.physics import (
+        contact_loss_per_sample,
+        decoded_contact_terms,
+        ni_loss_per_sample,
+    )
     from physgen_ros.models.vae import StructureVAE, vae_tiny
 
     torch.manual_seed(1)
@@ -109,12 +113,22 @@ def test_contact_term_on_the_contacts_box_equals_the_full_decodes():
     contacts = torch.zeros(2, 1, 64, 64, 64)
     contacts[0, 0, 40, 12:15, 30] = 1
     contacts[0, 0, 5, 50, 60] = 1  # a second, far contact: one box holds both
+    pts = torch.from_numpy(voxel_centers(64).astype(np.float32))
+    hand = (torch.linalg.norm(pts - torch.tensor([0.2, -0.2, 0.2]), dim=-1) - 0.5)[None, None]
+    hand = hand.expand(2, -1, -1, -1, -1)
     z = torch.randn(2, 8, 16, 16, 16, generator=torch.Generator().manual_seed(6))
     x_box, x_full = z.clone().requires_grad_(True), z.clone().requires_grad_(True)
-    box = decoded_contact_term(vae.decoder, x_box, contacts)
-    full = contact_loss_per_sample(vae.decoder(x_full), contacts)
-    box.sum().backward()
-    full.sum().backward()
-    torch.testing.assert_close(box.detach(), full.detach(), rtol=1e-4, atol=1e-6)
+    l_c, l_ni = decoded_contact_terms(vae.decoder, x_box, contacts, hand, 0.1)
+    full = vae.decoder(x_full)
+    full_c = contact_loss_per_sample(full, contacts)
+    (l_c + 3.0 * l_ni).sum().backward()
+    # L_NI on the box: the hand-interior voxels of the contacts' bounding box, by hand
+    lo, hi = (5, 12, 30), (41, 51, 61)
+    crop = (slice(None), slice(None), *(slice(a, b) for a, b in zip(lo, hi, strict=True)))
+    full_ni = ni_loss_per_sample(full[crop], hand[crop], 0.1)
+    (full_c + 3.0 * full_ni * torch.tensor([1.0, 0.0])).sum().backward()
+    torch.testing.assert_close(l_c.detach(), full_c.detach(), rtol=1e-4, atol=1e-6)
+    torch.testing.assert_close(l_ni.detach()[0], full_ni.detach()[0], rtol=1e-4, atol=1e-6)
     torch.testing.assert_close(x_box.grad, x_full.grad, rtol=1e-4, atol=1e-6)
-    assert float(box[0].detach()) > 0 and float(box[1].detach()) == 0
+    assert float(l_c[0].detach()) > 0 and float(l_ni[0].detach()) > 0
+    assert float(l_c[1].detach()) == 0 and float(l_ni[1].detach()) == 0

@@ -258,21 +258,21 @@ def test_final_contact_correction_lowers_the_contact_energy_and_is_off_by_defaul
             return float(contact_loss_per_sample(vae.decode(z), targets.contacts)[0])
 
     before = l_c(x)
-    one = _contact_correction(vae.decoder, x, targets.contacts,
+    one = _contact_correction(vae.decoder, x, targets,
                               GuidanceConfig(final_contact_steps=1, final_contact_gamma=0.5,
                                              final_contact_max=10.0))
     # a small step (γ = 0.5 of L_C to first order) on a smooth decoder: close to the line
     assert before * 0.3 < l_c(one) < before * 0.8
-    three = _contact_correction(vae.decoder, x, targets.contacts,
+    three = _contact_correction(vae.decoder, x, targets,
                                 GuidanceConfig(final_contact_steps=3, final_contact_max=10.0))
     assert l_c(three) < l_c(one)
-    capped = _contact_correction(vae.decoder, x, targets.contacts,
+    capped = _contact_correction(vae.decoder, x, targets,
                                  GuidanceConfig(final_contact_steps=1, final_contact_max=1e-3))
     rms = lambda t: float(t.pow(2).mean().sqrt())  # noqa: E731
     assert rms(capped - x) == pytest.approx(1e-3 * rms(x), rel=1e-3)
     # no contacts: nothing moves
-    none = _contact_correction(vae.decoder, x, torch.zeros_like(targets.contacts),
-                               GuidanceConfig(final_contact_steps=2))
+    untouched = PhysicsTargets(targets.hand_sdf, torch.zeros_like(targets.contacts))
+    none = _contact_correction(vae.decoder, x, untouched, GuidanceConfig(final_contact_steps=2))
     assert torch.equal(none, x)
     # through sample(): the same seed, then corrected
     cfg = SamplerConfig(steps=4, guidance=replace(base, final_contact_steps=2))
