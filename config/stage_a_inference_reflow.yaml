@@ -1,10 +1,16 @@
-# Inference defaults for a reflowed student (config/train_flow_reflow.yaml; issue 15, session
-# 14): a few Euler steps of one transformer call each (cfg_strength 0: the teacher's CFG is in
-# the student), physics guidance as shipped but over the short schedule. Untuned starting
-# point: tune eta / rho / start_step / interval on grasp_val (eval/guidance_study.py), never
-# on the test views, then pair on the 40 views of config/eval_ours.yaml.
-# Cost at these settings (small preset, distilled guidance decoder): 6 calls x ~4.3 GFLOP +
-# 3 fresh gradients x ~13.5 + hand encode 10.3 + final decode 16.5 ~ 95 GFLOP.
+# Inference defaults for a reflowed student (config/train_flow_reflow.yaml; issue 15, since
+# session 14): a few Euler steps of one transformer call each (cfg_strength 0: the teacher's
+# CFG is in the student), physics guidance over the short schedule, then the final contact
+# correction (inference/sampler.py, beyond the paper). Tuned in session 16 on the 16
+# grasp_val views 0,6,...,90 only (docs/training.md "Session 16"; eval/guidance_study.py),
+# never on the test views: η 0.1 → 0.2 (a larger guidance step: interpenetration), the
+# contact projection off (the correction holds L_C; it saves a backward pass a gradient), 3
+# correction steps. Session-16 student on those views: CD 0.0174 → 0.0162, contact residual
+# 4.13 → 2.01 mm, interpenetration 0.69 → 0.61 cm³ (the session-14 defaults: η 0.1,
+# projection on, no correction).
+# Cost (small preset, distilled guidance decoder, `physgen bench stage-a`'s observation):
+# 6 transformer calls 25.8 GFLOP + 3 fresh gradients and 3 corrections ~42 + hand encode
+# 10.3 + final decode 16.5 + the condition's encoders ~1.5 = 96.3 GFLOP (measured).
 k: 1
 seed: 42
 sampler:
@@ -18,14 +24,18 @@ sampler:
     lambda_ni: 30.0
     lambda_c: 1.0
     beta: 0.5
-    eta: 0.1
+    eta: 0.2
     rho: 0.5
     start_step: 1
     interval: 2
     normalize: true
-    project_contact: true
+    project_contact: false
     decoder: distilled
     select: early
+    final_contact_steps: 3
+    final_contact_gamma: 0.5
+    final_contact_max: 0.05
+    final_contact_lambda_ni: 0.0
   refine:
     enabled: false
     max_translation_m: 0.01

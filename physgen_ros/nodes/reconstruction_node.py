@@ -242,6 +242,7 @@ class ReconstructionNode(LifecycleNode):
         t0 = time.perf_counter()
         try:
             obs = self.builder.observation()
+            t_obs = time.perf_counter()
             rec = self.rec.reconstruct(obs)
         except StaleInput as exc:
             return False, self._fail("stale_or_missing_input", str(exc))
@@ -252,17 +253,24 @@ class ReconstructionNode(LifecycleNode):
             return False, self._fail(
                 "internal_error", f"internal error ({type(exc).__name__}: {exc}); see the log"
             )
+        t_rec = time.perf_counter()
         try:
             self._publish(rec)
         except ValueError as exc:
             return False, self._fail("bad_output", f"cannot publish the reconstruction: {exc}")
-        latency = (time.perf_counter() - t0) * 1e3
+        t_end = time.perf_counter()
+        latency = (t_end - t0) * 1e3
+        # where the time went (the bench's log shows it): the inputs, the model's stages, output
+        stages = {"observation": t_obs - t0, **{k.removesuffix("_ms"): v / 1e3 for k, v in
+                                               rec.timings_ms.items()},
+                  "publish": t_end - t_rec}
+        split = ", ".join(f"{k} {1e3 * v:.0f}" for k, v in stages.items())
         with self._stats_lock:
             self._last, self._last_latency_ms = rec, latency
             self._successes += 1
             self._healthy = True
         return True, (
-            f"reconstructed in {latency:.0f} ms: {len(rec.faces)} faces, "
+            f"reconstructed in {latency:.0f} ms ({split} ms): {len(rec.faces)} faces, "
             f"interpenetration {rec.interpenetration_cm3:.2f} cm³, touch "
             f"{'on' if rec.used_touch else 'off'}"
         )
