@@ -20,7 +20,7 @@ stage: finetune
 ablation: full
 precision: auto
 vae: physgen_ros/weights/stage_a/vae
-init_from: physgen_ros/weights/stage_a/flow
+init_from: runs/teacher_flow  # the teacher, not the shipped student (scripts/teacher_flow.sh; session 16)
 data:
   train: [datasets/grasp_train_s6]
   train_latents: [datasets/grasp_train_s6.latents]

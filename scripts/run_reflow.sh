@@ -14,13 +14,14 @@ export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1}
 CFG=config/train_flow_reflow.yaml
 VIEWS=${VIEWS:-8}
 log() { echo "[run_reflow $(date +%H:%M:%S)] $*"; }
+scripts/teacher_flow.sh || { log "no teacher flow model"; exit 1; }  # runs/teacher_flow (session 16)
 physgen train encode --config $CFG >> runs/encode_reflow.log 2>&1 || { log "encode failed"; exit 1; }
 # PARTS=n: n pair processes (one a core, session 16), source shards split by number mod n
 PARTS=${PARTS:-1}
 log "pairs: $VIEWS views an object, $PARTS processes"
 pids=()
 for ((i = 0; i < PARTS; i++)); do
-  nice -n 5 physgen train reflow-pairs --config $CFG --flow physgen_ros/weights/stage_a/flow \
+  nice -n 5 physgen train reflow-pairs --config $CFG --flow runs/teacher_flow \
     --inference config/stage_a_inference.yaml --views-per-shard "$VIEWS" --part "$i/$PARTS" \
     >> "runs/reflow_pairs.$i.log" 2>&1 &
   pids+=($!)
