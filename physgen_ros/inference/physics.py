@@ -77,6 +77,27 @@ def physics_boxes(hand_sdf: torch.Tensor, contacts: torch.Tensor) -> list[Box | 
     return [bounding_box(m[0]) for m in needed]
 
 
+def _terms_on_boxes(
+    decoder: Decoder, z: torch.Tensor, boxes: list[Box | None], hand_sdf: torch.Tensor,
+    contacts: torch.Tensor, tau: float,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """(L_NI, L_C) per sample of ``decoder(z)`` decoded on ``boxes[i]`` only, each term over
+    the voxels inside its sample's box; zeros for a None box."""
+    crops = decode_boxes(decoder, z, boxes, hand_sdf.shape[-1])
+    zero = z.new_zeros(())
+    ni, c = [], []
+    for i, (box, crop) in enumerate(zip(boxes, crops, strict=True)):
+        if box is None:
+            ni.append(zero)
+            c.append(zero)
+            continue
+        where = (slice(i, i + 1), slice(None), *box.slices)
+        crop = crop.float()
+        ni.append(ni_loss_per_sample(crop, hand_sdf[where], tau)[0])
+        c.append(contact_loss_per_sample(crop, contacts[where])[0])
+    return torch.stack(ni), torch.stack(c)
+
+
 def decoded_contact_terms(
     decoder: Decoder, z: torch.Tensor, contacts: torch.Tensor, hand_sdf: torch.Tensor,
     tau: float = DEFAULT_TAU,
@@ -89,18 +110,8 @@ def decoded_contact_terms(
     contact correction's terms (sampler.py), far cheaper than :func:`decoded_physics_terms`,
     whose box spans the whole hand."""
     boxes = [bounding_box(m[0] > 0) for m in contacts]
-    crops = decode_boxes(decoder, z, boxes, contacts.shape[-1])
-    l_c, l_ni = [], []
-    for i, (box, crop) in enumerate(zip(boxes, crops, strict=True)):
-        if box is None:
-            l_c.append(z.new_zeros(()))
-            l_ni.append(z.new_zeros(()))
-            continue
-        where = (slice(i, i + 1), slice(None), *box.slices)
-        crop = crop.float()
-        l_c.append(contact_loss_per_sample(crop, contacts[where])[0])
-        l_ni.append(ni_loss_per_sample(crop, hand_sdf[where], tau)[0])
-    return torch.stack(l_c), torch.stack(l_ni)
+    l_ni, l_c = _terms_on_boxes(decoder, z, boxes, hand_sdf, contacts, tau)
+    return l_c, l_ni
 
 
 def decoded_physics_terms(
@@ -121,18 +132,5 @@ def decoded_physics_terms(
     if not region:
         sdf = decoder(z).float()
         return ni_loss_per_sample(sdf, hand_sdf, tau), contact_loss_per_sample(sdf, contacts)
-    res = hand_sdf.shape[-1]
-    boxes = physics_boxes(hand_sdf, contacts)
-    crops = decode_boxes(decoder, z, boxes, res)
-    zero = z.new_zeros(())
-    ni, c = [], []
-    for i, (box, crop) in enumerate(zip(boxes, crops, strict=True)):
-        if box is None:  # no hand voxel and no contact: both terms are zero
-            ni.append(zero)
-            c.append(zero)
-            continue
-        where = (slice(i, i + 1), slice(None), *box.slices)
-        crop = crop.float()
-        ni.append(ni_loss_per_sample(crop, hand_sdf[where], tau)[0])
-        c.append(contact_loss_per_sample(crop, contacts[where])[0])
-    return torch.stack(ni), torch.stack(c)
+    # a None box: no hand voxel and no contact, both terms are zero
+    return _terms_on_boxes(decoder, z, physics_boxes(hand_sdf, contacts), hand_sdf, contacts, tau)

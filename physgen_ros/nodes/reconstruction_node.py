@@ -261,10 +261,10 @@ class ReconstructionNode(LifecycleNode):
         t_end = time.perf_counter()
         latency = (t_end - t0) * 1e3
         # where the time went (the bench's log shows it): the inputs, the model's stages, output
-        stages = {"observation": t_obs - t0, **{k.removesuffix("_ms"): v / 1e3 for k, v in
-                                               rec.timings_ms.items()},
-                  "publish": t_end - t_rec}
-        split = ", ".join(f"{k} {1e3 * v:.0f}" for k, v in stages.items())
+        stages_ms = {"observation": (t_obs - t0) * 1e3,
+                     **{k.removesuffix("_ms"): v for k, v in rec.timings_ms.items()},
+                     "publish": (t_end - t_rec) * 1e3}
+        split = ", ".join(f"{k} {v:.0f}" for k, v in stages_ms.items())
         with self._stats_lock:
             self._last, self._last_latency_ms = rec, latency
             self._successes += 1
