@@ -28,11 +28,12 @@ A thin shell over :class:`physgen_ros.inference.pipeline.Reconstructor`:
   any publisher on an input topic that DDS will not connect (``unheard_<input>``: incompatible
   QoS or another type; ``nodes/unheard.py``).
 
-Callbacks only buffer; reconstruction runs on a worker thread, and the service callback is a
-coroutine that awaits it, so one SingleThreadedExecutor keeps every input flowing during a
-long request. Not rclpy's MultiThreadedExecutor: in Jazzy it re-submits every handler that
-sits in its thread pool's queue each time the wait set wakes, so at 100 Hz inputs the queue and
-its bookkeeping grow until the node spends a whole core to take under one message per second
+Callbacks only buffer and never call torch; reconstruction runs on a worker thread, and the
+service callback is a coroutine that awaits it, so one SingleThreadedExecutor keeps every
+input flowing during a long request. Not rclpy's MultiThreadedExecutor: in Jazzy it
+re-submits every handler that sits in its thread pool's queue each time the wait set wakes, so
+at 100 Hz inputs the queue and its bookkeeping grow until the node spends a whole core to take
+under one message per second
 per input (measured: 101 % CPU, 0.7 Hz, joint_states 0.8 s stale; see docs/STATUS.md).
 """
 
@@ -42,7 +43,7 @@ import functools
 import threading
 import time
 import traceback
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import CancelledError, ThreadPoolExecutor
 from typing import Any
 
 import rclpy
@@ -84,9 +85,11 @@ from physgen_ros.nodes.unheard import unheard_inputs
 class ReconstructionNode(LifecycleNode):
     """The lifecycle node; ``reconstructor`` lets tests inject small models (not rclpy).
 
-    ``jobs``: where reconstructions run — a worker thread by default, or a
+    ``jobs``: where reconstructions, and every other torch call of the node (the configure
+    step's model load and precision probe), run — a worker thread by default, or a
     :class:`MainThreadJobs` that the owner serves on the main thread (the console script
-    does; torch is 1.6× faster there, see ``main_thread_jobs``).
+    does). One thread only: a second thread running torch made every request 1.6-2.2× slower
+    (libgomp's throttled waits, see ``main_thread_jobs``).
     """
 
     def __init__(
@@ -118,21 +121,34 @@ class ReconstructionNode(LifecycleNode):
         self._successes = 0
         self._last: Reconstruction | None = None
         self._last_latency_ms: float | None = None
+        self._precision: dict | None = None  # precision_report, resolved on configure
 
     # ------------------------------------------------------------ lifecycle
     def on_configure(self, state: State) -> TransitionCallbackReturn:
         p = {n: self.get_parameter(n).value for n in PARAMETERS}
-        try:
-            self.p = p
+
+        def load() -> tuple[Reconstructor, dict]:
             rec = self._injected or Reconstructor.from_checkpoint(
                 p["checkpoint"] or _shipped_checkpoint()
             )
             configure_reconstructor(rec, p)
+            # resolved here, once: ``auto`` runs a torch probe, which must not run on the
+            # executor thread (the diagnostics timer) — see main_thread_jobs
+            return rec, precision_report(rec.cfg.sampler.precision)
+
+        try:
+            self.p = p
+            # on the reconstructions' thread, whichever thread asked to configure (autostart
+            # on the main thread, or a lifecycle manager's service call on the executor's)
+            rec, self._precision = self._on_torch_thread(load)
             sampler = rec.cfg.sampler
             self.rec = rec
             self.builder = ObservationBuilder(rec.hand, mount_from(p, rec.hand), builder_config(p))
         except (ValueError, FileNotFoundError) as exc:
             self.get_logger().error(f"configure failed: {exc}")
+            return TransitionCallbackReturn.FAILURE
+        except CancelledError:
+            self.get_logger().error("configure failed: the node is shutting down")
             return TransitionCallbackReturn.FAILURE
         self.marker_pub = self.create_publisher(Marker, "~/object_marker", 1)
         self.mesh_pub = self.create_publisher(Mesh, "~/object_mesh", 1)
@@ -142,6 +158,13 @@ class ReconstructionNode(LifecycleNode):
             f"configured: hand {rec.hand.name}, {sampler.steps} steps, k={rec.cfg.k}"
         )
         return TransitionCallbackReturn.SUCCESS
+
+    def _on_torch_thread(self, fn: Any) -> Any:
+        """``fn()`` on the thread that runs the reconstructions: the one thread of this process
+        that runs torch (a second one makes libgomp throttle both; ``main_thread_jobs``)."""
+        if isinstance(self._worker, MainThreadJobs):
+            return self._worker.call(fn)
+        return self._worker.submit(fn).result()
 
     def on_activate(self, state: State) -> TransitionCallbackReturn:
         # key, type, topic; every input is taken serialised and decoded when a request uses it
@@ -331,9 +354,7 @@ class ReconstructionNode(LifecycleNode):
         prev, t_prev = self._rate_prev
         self._rate_prev = (counts, now)
         dt = max(now - t_prev, 1e-6)
-        prec = None
-        if self.rec is not None:  # auto is resolved once per process (cached)
-            prec = precision_report(self.rec.cfg.sampler.precision)
+        prec = self._precision if self.rec is not None else None
         rates = {k: (counts[k] - prev[k]) / dt for k in counts}
         status = reconstruction_status(
             f"{self.get_name()}: reconstruction", rates, failures, successes, healthy, error,

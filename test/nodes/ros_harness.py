@@ -32,6 +32,7 @@ from physgen_ros.inference.pipeline import Reconstructor
 from physgen_ros.models.flow import FlowTransformer
 from physgen_ros.models.flow_config import flow_tiny
 from physgen_ros.models.vae import StructureVAE, vae_tiny
+from physgen_ros.nodes.main_thread_jobs import MainThreadJobs
 from physgen_ros.nodes.reconstruction_node import ReconstructionNode
 
 TIMEOUT = 60.0
@@ -83,12 +84,14 @@ class Ros:
         meta: dict,
         parameters: Sequence[Parameter] = (),
         publisher_qos: QoSProfile = qos_profile_sensor_data,
+        jobs: MainThreadJobs | None = None,
     ) -> None:
         self.context = rclpy.Context()
         rclpy.init(context=self.context)
         self.node = ReconstructionNode(
             context=self.context,
             reconstructor=rec,
+            jobs=jobs,
             parameter_overrides=[
                 Parameter("steps", value=2),
                 *mount_parameters(meta),

@@ -100,3 +100,41 @@ def test_a_sigint_inside_a_job_reaches_its_submitter_and_stops_serving():
         job.result(timeout=1)
     jobs.shutdown()
     assert later.cancelled()
+
+
+def test_call_runs_inline_on_the_serving_thread_and_is_queued_from_others():
+    jobs = MainThreadJobs(poll_s=0.01)
+    # before anyone serves, the creating thread counts as the serving one: inline, no deadlock
+    assert jobs.call(threading.get_ident) == threading.get_ident()
+    server = threading.Thread(target=jobs.serve, args=(lambda: False,))
+    server.start()
+    try:
+        # from the creating thread, now that another serves: queued to the server
+        assert jobs.call(threading.get_ident) == server.ident
+        # from a job (on the server) calling again: inline, not queued behind itself
+        assert jobs.call(lambda: jobs.call(threading.get_ident)) == server.ident
+        with pytest.raises(ZeroDivisionError):
+            jobs.call(lambda: 1 / 0)
+    finally:
+        jobs.shutdown()
+        server.join(timeout=10)
+    assert not server.is_alive()
+
+
+def test_call_after_shutdown_raises_cancelled():
+    from concurrent.futures import CancelledError
+
+    jobs = MainThreadJobs(poll_s=0.01)
+    other: list[BaseException] = []
+
+    def caller():
+        try:
+            jobs.call(lambda: "never")
+        except BaseException as exc:
+            other.append(exc)
+
+    jobs.shutdown()
+    t = threading.Thread(target=caller)
+    t.start()
+    t.join(timeout=10)
+    assert not t.is_alive() and isinstance(other[0], CancelledError)
