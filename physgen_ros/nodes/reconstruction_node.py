@@ -33,8 +33,8 @@ service callback is a coroutine that awaits it, so one SingleThreadedExecutor ke
 input flowing during a long request. Not rclpy's MultiThreadedExecutor: in Jazzy it
 re-submits every handler that sits in its thread pool's queue each time the wait set wakes, so
 at 100 Hz inputs the queue and its bookkeeping grow until the node spends a whole core to take
-under one message per second
-per input (measured: 101 % CPU, 0.7 Hz, joint_states 0.8 s stale; see docs/STATUS.md).
+under one message per second per input (measured: 101 % CPU, 0.7 Hz, joint_states 0.8 s
+stale; see docs/STATUS.md).
 """
 
 from __future__ import annotations
