@@ -35,6 +35,15 @@ def _typestore() -> Any:
     return get_typestore(Stores.ROS2_JAZZY)
 
 
+def prepare_cdr() -> None:
+    """Build what the first :func:`mesh_to_marker_cdr` / :func:`mesh_to_shape_msg_cdr` call
+    would (rosbags' Jazzy typestore and its serialisers): 0.1-0.2 s, measured, that a node
+    pays at configure instead of in its first answer."""
+    tri = np.eye(3)
+    mesh_to_marker_cdr(tri, np.array([[0, 1, 2]]), 0, "")
+    mesh_to_shape_msg_cdr(tri, np.array([[0, 1, 2]]))
+
+
 def _check_mesh(vertices: Any, faces: Any) -> tuple[np.ndarray, np.ndarray]:
     v = np.asarray(vertices, dtype=np.float64)
     f = np.asarray(faces, dtype=np.int64)

@@ -241,6 +241,7 @@ def bench_node(
                 if i:
                     time.sleep(REQUEST_GAP_S)
                 n_before = len(probe.markers)
+                probe.marker_arrived.clear()
                 start = time.perf_counter()
                 try:
                     answer = probe.trigger(REQUEST_TIMEOUT_S, lambda: proc.poll() is None)
@@ -256,7 +257,8 @@ def bench_node(
                 while len(probe.markers) == n_before:
                     if time.monotonic() > deadline:
                         raise TimeoutError("the Marker did not arrive within 60 s")
-                    time.sleep(0.001)
+                    probe.marker_arrived.wait(0.25)
+                    probe.marker_arrived.clear()
                 latencies.append((probe.markers[n_before][0] - start) * 1e3)
             peak_rss = _peak_rss_mb(proc.pid)
             faces = _marker_faces(probe.markers[-1][1])

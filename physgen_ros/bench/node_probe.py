@@ -44,12 +44,11 @@ class Probe:
         self.markers: list[tuple[float, bytes]] = []
         self.diagnostics: list[Any] = []
         node_ns = f"{namespace}/reconstruction_node/"
+        # the bench waits on events, not in sleep loops: its own polling took CPU from the
+        # node it measures (a 1-2 ms loop, ~4 % of a core)
+        self.marker_arrived = threading.Event()
         self.node.create_subscription(
-            Marker,
-            node_ns + "object_marker",
-            lambda raw: self.markers.append((time.perf_counter(), raw)),
-            1,
-            raw=True,
+            Marker, node_ns + "object_marker", self._on_marker, 1, raw=True
         )
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self.diagnostics.append, 10)
         self.client = self.node.create_client(Trigger, node_ns + "reconstruct")
@@ -60,6 +59,10 @@ class Probe:
         self._spin.start()
         self._stop = threading.Event()
         self._stream = threading.Thread(target=self._publish_loop, daemon=True)
+
+    def _on_marker(self, raw: bytes) -> None:
+        self.markers.append((time.perf_counter(), raw))
+        self.marker_arrived.set()
 
     def start_streaming(self) -> None:
         self._stream.start()
@@ -95,14 +98,15 @@ class Probe:
     def trigger(self, timeout: float, alive: Any = lambda: True) -> Any:
         """Call ``~/reconstruct``; raise if it does not answer in ``timeout`` or ``alive()``
         turns false (the node process died)."""
+        answered = threading.Event()
         future = self.client.call_async(self.trigger_type.Request())
+        future.add_done_callback(lambda _f: answered.set())
         deadline = time.monotonic() + timeout
-        while not future.done():
+        while not answered.wait(0.25):
             if time.monotonic() > deadline:
                 raise TimeoutError(f"~/reconstruct did not answer within {timeout:.0f} s")
             if not alive():
                 raise RuntimeError("the node process died during the request")
-            time.sleep(0.002)
         return future.result()
 
     def node_rates(self) -> dict[str, float]:

@@ -65,12 +65,17 @@ from std_srvs.srv import Trigger
 from visualization_msgs.msg import Marker
 
 from msg_adapters.deferred import Deferred
-from msg_adapters.reconstruction import mesh_to_marker_cdr, mesh_to_shape_msg_cdr, pose_to_msg
+from msg_adapters.reconstruction import (
+    mesh_to_marker_cdr,
+    mesh_to_shape_msg_cdr,
+    pose_to_msg,
+    prepare_cdr,
+)
 from physgen_ros.inference.observation_builder import IMAGE_KEYS, ObservationBuilder
 from physgen_ros.inference.pipeline import Reconstruction, Reconstructor
 from physgen_ros.inference.sync import StaleInput
 from physgen_ros.models.precision import precision_report
-from physgen_ros.nodes.input_polling import PolledInputs, input_qos, take_queued
+from physgen_ros.nodes.input_polling import InputPoller, PolledInputs, input_qos, take_queued
 from physgen_ros.nodes.main_thread_jobs import MainThreadJobs
 from physgen_ros.nodes.parameters import (
     PARAMETERS,
@@ -109,6 +114,7 @@ class ReconstructionNode(LifecycleNode):
         self._group = ReentrantCallbackGroup()
         self._polled = PolledInputs()
         self._inputs: list[tuple[str, Subscription, Any]] = []  # key, subscription, callback
+        self._poller: InputPoller | None = None  # takes the inputs while active
         self._unheard_logged: set[tuple[str, str]] = set()
         self._worker = jobs or ThreadPoolExecutor(max_workers=1, thread_name_prefix="reconstruct")
         self._busy = threading.Lock()
@@ -150,6 +156,7 @@ class ReconstructionNode(LifecycleNode):
         except CancelledError:
             self.get_logger().error("configure failed: the node is shutting down")
             return TransitionCallbackReturn.FAILURE
+        prepare_cdr()  # the first answer would otherwise build the serialisers (~0.2 s)
         self.marker_pub = self.create_publisher(Marker, "~/object_marker", 1)
         self.mesh_pub = self.create_publisher(Mesh, "~/object_mesh", 1)
         self.pose_pub = self.create_publisher(PoseStamped, "~/object_pose", 1)
@@ -208,14 +215,22 @@ class ReconstructionNode(LifecycleNode):
             self._wake,
             self.create_service(Trigger, "~/reconstruct", self._on_trigger, callback_group=g),
             self.create_timer(1.0, self._diagnostics, callback_group=g),
-            self.create_timer(1.0 / poll_rate, self._poll, callback_group=g),
         ]
+        self._poller = InputPoller(
+            self._poll,
+            1.0 / poll_rate,
+            lambda exc: self._fail("internal_error", f"input poll: {type(exc).__name__}: {exc}"),
+        )
+        self._poller.start()
         if self.p["continuous"]:
             period = 1.0 / max(float(self.p["max_rate"]), 1e-3)
             self._handles.append(self.create_timer(period, self._continuous, callback_group=g))
         return super().on_activate(state)
 
     def _destroy_handles(self) -> None:
+        if self._poller is not None:  # first: it takes from the subscriptions destroyed below
+            self._poller.stop()
+            self._poller = None
         # through the node, which also drops them from its lists (``handle.destroy()`` does not)
         for h in self._handles:
             if isinstance(h, Subscription):
@@ -369,6 +384,9 @@ class ReconstructionNode(LifecycleNode):
         return unheard_inputs(self, self._inputs, self._unheard_logged)
 
     def destroy_node(self) -> None:
+        if self._poller is not None:  # destroyed while active: no deactivation stopped it
+            self._poller.stop()
+            self._poller = None
         self._worker.shutdown(wait=True, cancel_futures=True)
         super().destroy_node()
 
