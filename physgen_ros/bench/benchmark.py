@@ -116,6 +116,7 @@ def flop_counter():
     """
     from torch.utils.flop_counter import (
         FlopCounterMode,
+        conv_flop_count,
         sdpa_backward_flop_count,
         sdpa_flop_count,
     )
@@ -127,12 +128,18 @@ def flop_counter():
     def backward(grad_out, query, key, value, *args, out_shape=None, **kwargs) -> int:
         return sdpa_backward_flop_count(grad_out, query, key, value)
 
+    def mkldnn_conv(x, weight, bias, padding, stride, dilation, groups, out_shape=None) -> int:
+        return conv_flop_count(x, weight, out_shape)
+
     aten = torch.ops.aten
     return FlopCounterMode(
         display=False,
         custom_mapping={
             aten._scaled_dot_product_flash_attention_for_cpu: forward,
             aten._scaled_dot_product_flash_attention_for_cpu_backward: backward,
+            # models.fast_conv calls it directly (one float32 sample on the CPU), forward and
+            # backward; the stock counter sees only aten.convolution
+            aten.mkldnn_convolution: mkldnn_conv,
         },
     )
 

@@ -24,6 +24,7 @@ from dataclasses import asdict, dataclass, fields
 import torch
 from torch import nn
 
+from physgen_ros.models.fast_conv import Conv3d
 from physgen_ros.models.layers import patchify_3d, sincos_grid
 
 TOUCH_MODES = ("both", "contact", "distance", "none")
@@ -79,12 +80,12 @@ class TouchEncoder(nn.Module):
         c_in = in_channels
         for _ in range(steps):
             layers += [
-                nn.Conv3d(c_in, channels, 3, stride=2, padding=1),
+                Conv3d(c_in, channels, 3, stride=2, padding=1),
                 nn.GroupNorm(1, channels),
                 nn.SiLU(),
             ]
             c_in = channels
-        layers.append(nn.Conv3d(c_in, channels, 3, padding=1))
+        layers.append(Conv3d(c_in, channels, 3, padding=1))
         self.body = nn.Sequential(*layers)
 
     def forward(self, touch: torch.Tensor) -> torch.Tensor:
@@ -114,7 +115,7 @@ class HandTouchEncoder(nn.Module):
         else:
             k = 2 if cfg.touch == "both" else 1
             self.touch_encoder = TouchEncoder(k, cfg.touch_channels, res // latent_resolution)
-            self.fuse_conv = nn.Conv3d(latent_channels + cfg.touch_channels, latent_channels, 1)
+            self.fuse_conv = Conv3d(latent_channels + cfg.touch_channels, latent_channels, 1)
         self.embed = nn.Linear(latent_channels * p**3, cfg.width)
         grid = latent_resolution // p
         self.register_buffer("pos", sincos_grid((grid, grid, grid), cfg.width), persistent=False)

@@ -28,7 +28,8 @@ import time
 from pathlib import Path
 
 import torch
-import torch.nn.functional as F
+
+from physgen_ros.models.fast_conv import conv3d
 
 PRECISIONS = ("auto", "fp32", "bf16")
 BF16_FLAGS = ("avx512_bf16", "amx_bf16")
@@ -80,7 +81,7 @@ def _probe_cpu() -> dict[str, float]:
             def work(ctx=ctx):
                 with ctx():
                     torch.mm(a, b)
-                    F.conv3d(x, w, padding=1)
+                    conv3d(x, w, padding=1)  # the models' conv (fast_conv)
 
             out[f"{name}_ms"] = round(_best_ms(work), 3)
     return out

@@ -19,6 +19,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from physgen_ros.models.fast_conv import Conv3d
+
 
 @dataclass(frozen=True)
 class VAEConfig:
@@ -84,10 +86,10 @@ class ResBlock3d(nn.Module):
     def __init__(self, c_in: int, c_out: int) -> None:
         super().__init__()
         self.norm1 = ChannelLayerNorm3d(c_in)
-        self.conv1 = nn.Conv3d(c_in, c_out, 3, padding=1)
+        self.conv1 = Conv3d(c_in, c_out, 3, padding=1)
         self.norm2 = ChannelLayerNorm3d(c_out)
-        self.conv2 = nn.Conv3d(c_out, c_out, 3, padding=1)
-        self.skip = nn.Conv3d(c_in, c_out, 1) if c_in != c_out else nn.Identity()
+        self.conv2 = Conv3d(c_out, c_out, 3, padding=1)
+        self.skip = Conv3d(c_in, c_out, 1) if c_in != c_out else nn.Identity()
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         h = self.conv1(F.silu(self.norm1(x)))
@@ -100,7 +102,7 @@ class Upsample3d(nn.Module):
 
     def __init__(self, c_in: int, c_out: int) -> None:
         super().__init__()
-        self.conv = nn.Conv3d(c_in, 8 * c_out, 3, padding=1)
+        self.conv = Conv3d(c_in, 8 * c_out, 3, padding=1)
         self.c_out = c_out
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -121,16 +123,16 @@ class Encoder(nn.Module):
         super().__init__()
         c0, c1, c2 = cfg.channels
         b0, b1, b2 = cfg.blocks
-        layers: list[nn.Module] = [nn.Conv3d(1, c0, 3, padding=1)]
+        layers: list[nn.Module] = [Conv3d(1, c0, 3, padding=1)]
         layers += _level(c0, c0, b0)
-        layers += [nn.Conv3d(c0, c1, 3, stride=2, padding=1)]
+        layers += [Conv3d(c0, c1, 3, stride=2, padding=1)]
         layers += _level(c1, c1, b1)
-        layers += [nn.Conv3d(c1, c2, 3, stride=2, padding=1)]
+        layers += [Conv3d(c1, c2, 3, stride=2, padding=1)]
         layers += _level(c2, c2, b2)
         layers += _level(c2, c2, cfg.middle_blocks)
         self.body = nn.Sequential(*layers)
         self.out_norm = ChannelLayerNorm3d(c2)
-        self.out = nn.Conv3d(c2, 2 * cfg.latent_channels, 3, padding=1)
+        self.out = Conv3d(c2, 2 * cfg.latent_channels, 3, padding=1)
 
     def forward(self, sdf: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         h = self.out(F.silu(self.out_norm(self.body(sdf))))  # (N, 2C, R/4, R/4, R/4)
@@ -146,7 +148,7 @@ class Decoder(nn.Module):
         self.cfg = cfg  # a decoder alone is a checkpoint kind too (the guidance's student)
         c0, c1, c2 = cfg.channels
         b0, b1, b2 = cfg.blocks
-        layers: list[nn.Module] = [nn.Conv3d(cfg.latent_channels, c2, 3, padding=1)]
+        layers: list[nn.Module] = [Conv3d(cfg.latent_channels, c2, 3, padding=1)]
         layers += _level(c2, c2, cfg.middle_blocks)
         layers += _level(c2, c2, b2)
         layers += [Upsample3d(c2, c1)]
@@ -155,7 +157,7 @@ class Decoder(nn.Module):
         layers += _level(c0, c0, b0)
         self.body = nn.Sequential(*layers)
         self.out_norm = ChannelLayerNorm3d(c0)
-        self.out = nn.Conv3d(c0, 1, 3, padding=1)
+        self.out = Conv3d(c0, 1, 3, padding=1)
 
     def forward(self, z: torch.Tensor) -> torch.Tensor:
         return self.out(F.silu(self.out_norm(self.body(z))))  # (N, 1, R, R, R)
