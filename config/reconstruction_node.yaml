@@ -27,6 +27,7 @@
     k: 1                        # best of K seeds
     seed: 42
     guidance: true              # physics guidance during sampling
+    precision: ""               # auto / fp32 / bf16; "": the checkpoint's (auto: measured per CPU)
     continuous: false           # reconstruct continuously ...
     max_rate: 0.5               # [Hz] ... at most this often
-    input_poll_rate: 20.0       # [Hz] inputs are taken in batches this often (one executor wake)
+    input_poll_rate: 20.0       # [Hz] inputs are taken in batches this often (a thread's wake)

@@ -9,6 +9,7 @@ import os
 import platform
 import time
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -155,13 +156,17 @@ def flops_by_module(counter) -> dict[str, float]:
     return out
 
 
-def bench_stage_a(checkpoint: str | None = None, repeats: int = 3) -> dict:
+def bench_stage_a(
+    checkpoint: str | None = None, repeats: int = 3, precision: str | None = None
+) -> dict:
     """Stage A inference on one grasp observation: K = 1 and K = 4, guidance on (defaults).
 
     ``checkpoint``: a Stage A folder, by default the shipped one with its inference defaults
     (``stage_a.json``); ``"untrained"`` runs the ``small`` presets with random weights and the
     default sampler (the cost of a run depends on the architecture and the sampler settings,
-    not on the weights' values). The matmul peak is measured in float32 and bfloat16 in the
+    not on the weights' values). ``precision`` (``auto``, ``fp32``, ``bf16``) replaces the
+    folder's, e.g. ``fp32`` on a bf16 machine to time what CPUs without native bf16 run. The
+    matmul peak is measured in float32 and bfloat16 in the
     same run, so the achieved fraction of the machine is visible for either precision.
     """
     import resource
@@ -174,7 +179,12 @@ def bench_stage_a(checkpoint: str | None = None, repeats: int = 3) -> dict:
     from physgen_ros.inference.pipeline import Reconstructor
     from physgen_ros.models.flow import FlowTransformer
     from physgen_ros.models.flow_config import flow_small
-    from physgen_ros.models.precision import BF16_FLAGS, cpu_flags, precision_report
+    from physgen_ros.models.precision import (
+        BF16_FLAGS,
+        check_precision,
+        cpu_flags,
+        precision_report,
+    )
     from physgen_ros.models.vae import StructureVAE, vae_small
     from physgen_ros.touch.sensor_file import load_sensor_file
 
@@ -192,6 +202,9 @@ def bench_stage_a(checkpoint: str | None = None, repeats: int = 3) -> dict:
     else:
         torch.manual_seed(0)
         rec = Reconstructor(StructureVAE(vae_small()), FlowTransformer(flow_small()), hand, sensors)
+    if precision is not None:
+        sampler = replace(rec.cfg.sampler, precision=check_precision(precision))
+        rec.cfg = replace(rec.cfg, sampler=sampler)
     obj = make_object("bottle", 3)
     grasp = synthesize_grasps(hand, sensors, obj.mesh, seed=0, cfg=GraspConfig(max_grasps=1))[0]
     volume = build_object_volume(obj.mesh.vertices, obj.mesh.faces, resolution=48)

@@ -64,7 +64,9 @@ def _bench_registry() -> dict[str, Callable[[argparse.Namespace], dict]]:
         "sdf": lambda a: benchmark.bench_sdf(repeats=a.repeats),
         "hand-sdf": lambda a: bench_hand.bench_hand_sdf(repeats=max(a.repeats, 1)),
         "data": lambda a: benchmark.bench_data(),
-        "stage-a": lambda a: benchmark.bench_stage_a(a.checkpoint, repeats=a.repeats),
+        "stage-a": lambda a: benchmark.bench_stage_a(
+            a.checkpoint, repeats=a.repeats, precision=a.precision
+        ),
         "node": _bench_node,
     }
 
@@ -157,6 +159,12 @@ def add_bench(sub: argparse._SubParsersAction) -> None:
     bench.add_argument("--repeats", type=int, default=5, help="timed repetitions")
     bench.add_argument("--checkpoint", default=None, help="stage-a, node: Stage A folder")
     bench.add_argument("--steps", type=int, default=None, help="node: sampler steps")
+    bench.add_argument(
+        "--precision",
+        choices=("auto", "fp32", "bf16"),
+        default=None,
+        help="stage-a: instead of the checkpoint's (node: --param precision=fp32)",
+    )
     bench.add_argument(
         "--param",
         action="append",

@@ -14,6 +14,7 @@ from physgen_ros.geometry.transforms import pose_matrix
 from physgen_ros.hand.model import HandModel
 from physgen_ros.inference.observation_builder import BuilderConfig
 from physgen_ros.inference.pipeline import Reconstructor
+from physgen_ros.models.precision import check_precision
 
 # Every parameter, declared in one place: name → default (see config/reconstruction_node.yaml).
 PARAMETERS: dict[str, Any] = {
@@ -30,6 +31,7 @@ PARAMETERS: dict[str, Any] = {
     "k": 1,
     "seed": 42,
     "guidance": True,
+    "precision": "",  # auto / fp32 / bf16; empty: the checkpoint's (stage_a.json, auto)
     "continuous": False,
     "max_rate": 0.5,  # [Hz] continuous mode
     "input_poll_rate": 20.0,  # [Hz] inputs are taken in batches this often (input_polling)
@@ -37,10 +39,13 @@ PARAMETERS: dict[str, Any] = {
 
 
 def configure_reconstructor(rec: Reconstructor, p: Mapping[str, Any]) -> None:
-    """Apply ``steps`` (0: the checkpoint's), ``guidance``, ``k`` and ``seed`` to ``rec.cfg``."""
+    """Apply ``steps`` (0: the checkpoint's), ``guidance``, ``precision`` (empty: the
+    checkpoint's), ``k`` and ``seed`` to ``rec.cfg``; ValueError on an unknown precision."""
     sampler = rec.cfg.sampler
     if int(p["steps"]) > 0:
         sampler = replace(sampler, steps=int(p["steps"]))
+    if p["precision"]:
+        sampler = replace(sampler, precision=check_precision(str(p["precision"])))
     sampler = replace(sampler, guidance=replace(sampler.guidance, enabled=bool(p["guidance"])))
     rec.cfg = replace(rec.cfg, sampler=sampler, k=int(p["k"]), seed=int(p["seed"]))
 

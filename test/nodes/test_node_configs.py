@@ -42,3 +42,23 @@ def test_reconstruction_node_yaml_matches_declared_parameters():
     text = (CONFIG / "reconstruction_node.yaml").read_text()
     params = yaml.safe_load(text)["/**"]["ros__parameters"]
     assert params == PARAMETERS
+
+
+def test_the_precision_parameter_replaces_the_checkpoints_and_rejects_unknown_ones():
+    from types import SimpleNamespace
+
+    import pytest
+
+    from physgen_ros.inference.pipeline import ReconstructorConfig
+    from physgen_ros.nodes.parameters import PARAMETERS, configure_reconstructor
+
+    def configured(precision: str) -> str:
+        rec = SimpleNamespace(cfg=ReconstructorConfig())  # only rec.cfg is read and replaced
+        configure_reconstructor(rec, {**PARAMETERS, "precision": precision})
+        return rec.cfg.sampler.precision
+
+    checkpoints = ReconstructorConfig().sampler.precision
+    assert configured("") == checkpoints  # empty: the checkpoint's
+    assert configured("fp32") == "fp32" and configured("bf16") == "bf16"
+    with pytest.raises(ValueError, match="precision must be one of"):
+        configured("fp16")
