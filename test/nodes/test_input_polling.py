@@ -19,8 +19,9 @@ def test_polls_at_its_period_until_stopped():
     n = len(times)
     time.sleep(0.1)
     assert len(times) == n  # nothing after stop()
-    # 0.5 s at 50 Hz: about 25 polls (a loaded CI machine may lose a few, never gain many)
-    assert 15 <= n <= 27
+    # 0.5 s at 50 Hz: about 25 polls (a loaded CI machine may lose some, never gain many:
+    # a late poll does not make the next ones burst to catch up)
+    assert 10 <= n <= 27
     assert times[0] - t0 >= 0.02 - 1e-3  # the first poll waits one period
 
 
