@@ -78,7 +78,7 @@ def conv3d(
         pad, weight.shape[2:], strict=True
     )):
         return F.conv3d(x, weight, bias, stride, padding, dilation, groups)
-    return _OneDnnConv3d.apply(x, weight, bias, tuple(pad))
+    return _OneDnnConv3d.apply(x, weight, bias, pad)
 
 
 class _OneDnnConv3d(torch.autograd.Function):
@@ -89,15 +89,13 @@ class _OneDnnConv3d(torch.autograd.Function):
         ctx.save_for_backward(x, weight)
         ctx.padding, ctx.has_bias = padding, bias is not None
         one = [1, 1, 1]
-        return torch.ops.aten.mkldnn_convolution(
-            x.contiguous(), weight, bias, list(padding), one, one, 1
-        )
+        return torch.ops.aten.mkldnn_convolution(x.contiguous(), weight, bias, padding, one, one, 1)
 
     @staticmethod
     @torch.autograd.function.once_differentiable
     def backward(ctx, grad_out):
         x, weight = ctx.saved_tensors
-        pad, one = list(ctx.padding), [1, 1, 1]
+        pad, one = ctx.padding, [1, 1, 1]
         conv = torch.ops.aten.mkldnn_convolution
         g = grad_out.contiguous()
         grad_x = grad_w = grad_b = None

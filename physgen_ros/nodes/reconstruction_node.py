@@ -227,10 +227,13 @@ class ReconstructionNode(LifecycleNode):
             self._handles.append(self.create_timer(period, self._continuous, callback_group=g))
         return super().on_activate(state)
 
-    def _destroy_handles(self) -> None:
-        if self._poller is not None:  # first: it takes from the subscriptions destroyed below
+    def _stop_poller(self) -> None:
+        if self._poller is not None:
             self._poller.stop()
             self._poller = None
+
+    def _destroy_handles(self) -> None:
+        self._stop_poller()  # first: it takes from the subscriptions destroyed below
         # through the node, which also drops them from its lists (``handle.destroy()`` does not)
         for h in self._handles:
             if isinstance(h, Subscription):
@@ -248,7 +251,7 @@ class ReconstructionNode(LifecycleNode):
         return super().on_deactivate(state)
 
     def on_cleanup(self, state: State) -> TransitionCallbackReturn:
-        self.rec = None
+        self.rec, self._precision = None, None
         return TransitionCallbackReturn.SUCCESS
 
     # ------------------------------------------------------------- inputs
@@ -369,7 +372,7 @@ class ReconstructionNode(LifecycleNode):
         prev, t_prev = self._rate_prev
         self._rate_prev = (counts, now)
         dt = max(now - t_prev, 1e-6)
-        prec = self._precision if self.rec is not None else None
+        prec = self._precision  # None until configured, and again after cleanup
         rates = {k: (counts[k] - prev[k]) / dt for k in counts}
         status = reconstruction_status(
             f"{self.get_name()}: reconstruction", rates, failures, successes, healthy, error,
@@ -384,9 +387,7 @@ class ReconstructionNode(LifecycleNode):
         return unheard_inputs(self, self._inputs, self._unheard_logged)
 
     def destroy_node(self) -> None:
-        if self._poller is not None:  # destroyed while active: no deactivation stopped it
-            self._poller.stop()
-            self._poller = None
+        self._stop_poller()  # destroyed while active: no deactivation stopped it
         self._worker.shutdown(wait=True, cancel_futures=True)
         super().destroy_node()
 
