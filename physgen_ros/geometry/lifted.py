@@ -72,7 +72,13 @@ def voxel_pixels(intrinsics: Intrinsics, placement: GridPlacement) -> tuple[np.n
     inside : (R³,) bool
         The voxel is in front of the camera and projects into the image.
     """
-    pts = placement.metric_points().reshape(-1, 3)
+    return point_pixels(intrinsics, placement.metric_points().reshape(-1, 3))
+
+
+def point_pixels(intrinsics: Intrinsics, points: Any) -> tuple[np.ndarray, ...]:
+    """:func:`voxel_pixels` for any ``(N, 3)`` camera-frame points [m] (the voxel centres of
+    another view's grid seen from this camera, ``geometry.fused``)."""
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     in_front = pts[:, 2] > MIN_DEPTH_M
     uv = np.zeros((len(pts), 2))
     uv[in_front] = intrinsics.project(pts[in_front])

@@ -14,67 +14,50 @@ Steps (paper: "Real-world Dataset" for the placement, "Physical guidance at infe
 5. guided sampling (``sampler.sample``, best of K seeds), decoding, marching cubes;
 6. the mesh in metres in the camera frame, its pose, and the physical residuals.
 
-Pose convention: ``position`` is the centroid of the reconstructed solid (camera frame, m);
-``rotation`` has the principal axes of the solid as columns, ordered by decreasing extent,
-the first two oriented towards +x and +y of the camera, the third their cross product (a
-right-handed frame). Quaternions are (x, y, z, w).
+Several frames of one grasp (``frames``): each is validated and posed the same way
+(``inference.frames``); the newest places the grid, and every frame's mask evidence and
+contacts reach it through the hand root (``geometry.fused``). The pose convention of the
+result: ``inference.reconstruction``.
 """
 
 from __future__ import annotations
 
 import time
-from collections.abc import Mapping
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
-import trimesh
 
-from physgen_ros.geometry.camera import Intrinsics
-from physgen_ros.geometry.grid import DEFAULT_PADDING_VOXELS, GridPlacement
-from physgen_ros.geometry.lifted import depth_anchor, lifted_evidence
+from physgen_ros.geometry.fused import (
+    fused_contacts,
+    fused_lifted_evidence,
+    relative_pose,
+    viewpoint_angle_deg,
+)
+from physgen_ros.geometry.grid import DEFAULT_PADDING_VOXELS
+from physgen_ros.geometry.lifted import depth_anchor
 from physgen_ros.geometry.placement import placement_from_masks
-from physgen_ros.geometry.render import SceneItem, render
 from physgen_ros.geometry.sdf import sdf_to_mesh
-from physgen_ros.geometry.transforms import check_transform
 from physgen_ros.hand.model import HandModel
 from physgen_ros.inference.conditioning import build_conditioning
 from physgen_ros.inference.diagnostics import interpenetration_volume_cm3, mean_contact_residual_mm
+from physgen_ros.inference.frames import Observation, PosedFrame, frame_report, pose_frame
 from physgen_ros.inference.hand_refine import HandPoseRefiner
+from physgen_ros.inference.reconstruction import Reconstruction, principal_pose
 from physgen_ros.inference.sampler import PhysicsTargets, SamplerConfig, sample
 from physgen_ros.models.flow import FlowTransformer
 from physgen_ros.models.precision import autocast, precision_report
 from physgen_ros.models.vae import Decoder, StructureVAE
-from physgen_ros.touch.contacts import contacts_in_camera, touch_tensor
+from physgen_ros.touch.contacts import touch_tensor
 from physgen_ros.touch.sensor_file import HandSensors
-from physgen_ros.touch.xela import TactileReadings
+
+__all__ = ["Observation", "Reconstruction", "Reconstructor", "ReconstructorConfig",
+           "principal_pose"]
 
 DEFAULT_SEED = 42  # the paper's default seed for qualitative results
-
-
-@dataclass(frozen=True, eq=False)
-class Observation:
-    """One synchronised observation.
-
-    rgb : (H, W, 3) uint8, rectified; object_mask : (H, W) bool, visible object pixels;
-    hand_mask : (H, W) bool or None (rendered from FK when None); intrinsics : of the image;
-    joint_positions : the hand's joints by name [rad]; camera_T_root : (4, 4) hand root pose in
-    the camera optical frame [m]; contact_points : (K, 3) camera-frame contacts [m], or
-    ``tactile`` readings to derive them from (FK of the sensor links); neither: touch-free.
-    """
-
-    rgb: np.ndarray
-    object_mask: np.ndarray
-    intrinsics: Intrinsics
-    joint_positions: Mapping[str, float]
-    camera_T_root: np.ndarray
-    hand_mask: np.ndarray | None = None
-    contact_points: np.ndarray | None = None
-    tactile: TactileReadings | None = None
-    stamp_ns: int = 0
-    frame_id: str = "camera"
 
 
 @dataclass(frozen=True)
@@ -89,84 +72,6 @@ class ReconstructorConfig:
     def __post_init__(self) -> None:
         if self.k < 1:
             raise ValueError(f"k must be ≥ 1, got {self.k}")
-
-
-@dataclass(frozen=True, eq=False)
-class Reconstruction:
-    """The result, in metres in the camera frame (see the module docstring for the pose)."""
-
-    vertices: np.ndarray
-    faces: np.ndarray
-    sdf: np.ndarray
-    placement: GridPlacement
-    position: np.ndarray
-    rotation: np.ndarray
-    extents: np.ndarray
-    interpenetration_cm3: float
-    contact_residual_mm: float | None
-    energies: list[float]
-    best: int
-    seed: int
-    used_touch: bool
-    timings_ms: dict[str, float]
-    stamp_ns: int
-    frame_id: str
-    hand_sdf: np.ndarray
-    contact_points: np.ndarray
-    camera_T_root: np.ndarray | None = None  # as used for the residuals (refined if refined)
-    hand_refinement: dict | None = None  # HandPoseRefiner.report() when refinement ran
-    lifted: np.ndarray | None = None  # (4, R, R, R) uint8 lifted evidence, for lifted models
-    precision: dict | None = None  # models.precision.precision_report of the run
-
-    @property
-    def quaternion(self) -> np.ndarray:
-        """(x, y, z, w) of :attr:`rotation`."""
-        m = np.eye(4)
-        m[:3, :3] = self.rotation
-        w, x, y, z = trimesh.transformations.quaternion_from_matrix(m)
-        return np.array([x, y, z, w])
-
-    def pose_dict(self) -> dict:
-        """JSON form of the pose and the physical residuals."""
-        return {
-            "frame_id": self.frame_id,
-            "stamp_ns": self.stamp_ns,
-            "position_m": self.position.tolist(),
-            "orientation_xyzw": self.quaternion.tolist(),
-            "rotation": self.rotation.tolist(),
-            "extents_m": self.extents.tolist(),
-            "convention": "centroid; principal axes by decreasing extent, first two towards "
-            "camera +x/+y, right-handed",
-            "interpenetration_cm3": self.interpenetration_cm3,
-            "contact_residual_mm": self.contact_residual_mm,
-            "energies": self.energies,
-            "best": self.best,
-            "seed": self.seed,
-            "used_touch": self.used_touch,
-            "timings_ms": self.timings_ms,
-            "hand_refinement": self.hand_refinement,
-            "precision": self.precision,
-            "camera_T_root": None if self.camera_T_root is None else self.camera_T_root.tolist(),
-        }
-
-
-def principal_pose(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, ...]:
-    """(centroid, rotation, extents) of a closed mesh (module docstring convention)."""
-    mesh = trimesh.Trimesh(vertices, faces, process=False)
-    centroid = mesh.center_mass if mesh.is_volume else vertices.mean(axis=0)
-    pts = vertices - centroid
-    _, vecs = np.linalg.eigh(np.cov(pts.T))
-    # principal directions; ordered by their extent (max − min along the axis), which need not
-    # follow the variance order (a handle adds extent but little variance)
-    local = pts @ vecs
-    order = np.argsort(-(local.max(axis=0) - local.min(axis=0)), kind="stable")
-    axes = vecs[:, order].copy()
-    for i in (0, 1):
-        if axes[i, i] < 0:
-            axes[:, i] *= -1
-    axes[:, 2] = np.cross(axes[:, 0], axes[:, 1])
-    local = pts @ axes
-    return centroid, axes, local.max(axis=0) - local.min(axis=0)
 
 
 class Reconstructor:
@@ -233,34 +138,41 @@ class Reconstructor:
                              "guidance_decoder/")
         return cls(vae, flow, hand, sensors, cfg, guide)
 
-    # ---------------------------------------------------------------- checks
-    def _check(self, obs: Observation) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        rgb = np.asarray(obs.rgb)
-        if rgb.ndim != 3 or rgb.shape[2] != 3:
-            raise ValueError(f"rgb must be (H, W, 3), got shape {rgb.shape}")
-        h, w = rgb.shape[:2]
-        if (obs.intrinsics.height, obs.intrinsics.width) != (h, w):
-            raise ValueError(
-                f"image is {w}×{h} but camera_info says "
-                f"{obs.intrinsics.width}×{obs.intrinsics.height}"
-            )
-        obj = np.asarray(obs.object_mask).astype(bool)
-        if obj.shape != (h, w):
-            raise ValueError(f"object mask is {obj.shape[::-1]}, image is {(w, h)}")
-        if not obj.any():
-            raise ValueError("the object mask is empty: no visible object pixels")
-        pose = check_transform(obs.camera_T_root, "camera_T_root")
-        return rgb, obj, pose
-
     # -------------------------------------------------------------- pipeline
+    def pose_frames(
+        self, obs: Observation, frames: Sequence[Observation] = ()
+    ) -> tuple[PosedFrame, list[tuple[PosedFrame, np.ndarray]], list[dict]]:
+        """The reference frame posed (its ``ValueError`` is the request's), the other frames
+        that can be fused with their ``ref_T_frame``, and a report of every frame."""
+        ref = pose_frame(self.hand, self.sensors, obs)
+        target = ref.fingertips.mean(axis=0)  # where the viewpoints are compared
+        fused, report = [], [frame_report(obs, True, angle_deg=0.0)]
+        for f in frames:
+            try:
+                posed = pose_frame(self.hand, self.sensors, f)
+                ref_T_f = relative_pose(ref.camera_T_root, posed.camera_T_root)
+            except ValueError as exc:
+                report.append(frame_report(f, False, f"not fused: {exc}"))
+                continue
+            fused.append((posed, ref_T_f))
+            report.append(frame_report(f, True, angle_deg=viewpoint_angle_deg(ref_T_f, target)))
+        return ref, fused, report
+
     def reconstruct(
         self,
         obs: Observation,
         seed: int | None = None,
         k: int | None = None,
         sampler: SamplerConfig | None = None,
+        frames: Sequence[Observation] = (),
     ) -> Reconstruction:
-        """Reconstruct the held object of ``obs`` (raises ``ValueError`` on bad input)."""
+        """Reconstruct the held object of ``obs`` (raises ``ValueError`` on bad input).
+
+        ``frames``: earlier frames of the same grasp (the object rigid in the hand, the
+        fingers unchanged); their mask evidence and contacts reach ``obs``'s grid through
+        the hand root (``geometry.fused``). A frame that cannot be used is left out and
+        named in ``Reconstruction.frames``; none given is the single-view path, unchanged.
+        """
         timings: dict[str, float] = {}
         t0 = time.perf_counter()
 
@@ -270,31 +182,15 @@ class Reconstructor:
             timings[name] = round((now - t0) * 1e3, 1)
             t0 = now
 
-        rgb, obj_mask, camera_T_root = self._check(obs)
-        q = self.hand.joint_vector(dict(obs.joint_positions))  # names, NaN, limits
-        with torch.no_grad():
-            tips = self.hand.fingertip_positions(q, camera_T_root).numpy()
-            link_tfs = self.hand.link_transforms(q, camera_T_root)
-        hand_mesh = self.hand.posed_mesh(q, camera_T_root)
-        if (hand_mesh.vertices[:, 2] <= 0.01).any() or (tips[:, 2] <= 0.01).any():
-            raise ValueError(
-                "the hand pose puts the hand at or behind the camera (z ≤ 1 cm): check "
-                "camera_T_root / the mount and calibration"
-            )
-        hand_mask = obs.hand_mask
-        if hand_mask is None:
-            hand_mask = render(obs.intrinsics, [SceneItem(hand_mesh, np.eye(4), "hand")]).hand_mask
-        hand_mask = np.asarray(hand_mask).astype(bool)
-        if hand_mask.shape != obj_mask.shape:
-            raise ValueError(
-                f"hand mask is {hand_mask.shape[::-1]}, image is {obj_mask.shape[::-1]}"
-            )
+        ref, others, report = self.pose_frames(obs, frames)
+        rgb, obj_mask, hand_mask = ref.rgb, ref.object_mask, ref.hand_mask
+        camera_T_root, q, tips = ref.camera_T_root, ref.joints, ref.fingertips
         lap("hand_ms")
 
         placement, box_px = placement_from_masks(
             obj_mask | hand_mask,
             obs.intrinsics,
-            hand_mesh.vertices,
+            ref.hand_vertices,
             tips,
             canvas=self.flow.cfg.image.canvas,
             padding_voxels=self.cfg.padding_voxels,
@@ -302,19 +198,20 @@ class Reconstructor:
         cond_images = build_conditioning(
             rgb, obj_mask, hand_mask & ~obj_mask, box_px, self.flow.cfg.image.canvas
         )
-        contacts = self._contacts(obs, link_tfs)
-        # the function the data engine and training call on a stored sample's masks; the
-        # depth prior (a model with the fifth channel) is anchored on the contacts, else the
+        evidence = [ref.evidence()] + [f.evidence(ref_T_f) for f, ref_T_f in others]
+        contacts = fused_contacts(evidence) if others else ref.contacts
+        # the function the data engine and training call on stored samples' masks; the depth
+        # prior (a model with the fifth channel) is anchored on the contacts, else the
         # fingertips, as there and as the geometric baseline
         lifted = None
         if self.flow.cfg.lifted:
             anchor = depth_anchor(contacts, tips) if self.flow.cfg.lifted_depth_prior else None
-            lifted = lifted_evidence(obj_mask, hand_mask, obs.intrinsics, placement, anchor)
+            lifted = fused_lifted_evidence(evidence, placement, anchor)
         hand_sdf = self.hand.posed_sdf_numpy(q, placement, camera_T_root)
         used_touch = len(contacts) > 0 and bool(placement.contains(contacts).any())
-        # A tactile source reporting no contact is still touch ("nothing is touched": the
-        # no-contact T, as in training); no tactile source at all bypasses the touch encoder.
-        has_touch = obs.contact_points is not None or obs.tactile is not None
+        # No tactile source in any frame bypasses the touch encoder; one reporting no
+        # contact is the no-contact T, as in training.
+        has_touch = obs.has_touch or any(f.obs.has_touch for f, _ in others)
         touch = touch_tensor(contacts, placement) if has_touch else None
         lap("inputs_ms")
 
@@ -390,18 +287,5 @@ class Reconstructor:
             hand_refinement=result.refine,
             lifted=None if lifted is None else lifted.astype(np.uint8),
             precision=precision_report(sampler.precision),
+            frames=tuple(report),
         )
-
-    def _contacts(self, obs: Observation, link_tfs: dict) -> np.ndarray:
-        """Camera-frame contact points from the observation (empty: none)."""
-        if obs.contact_points is not None:
-            pts = np.asarray(obs.contact_points, dtype=np.float64).reshape(-1, 3)
-            if not np.isfinite(pts).all():
-                raise ValueError("contact points contain NaN or infinite values")
-            return pts
-        if obs.tactile is not None:
-            if self.sensors is None:
-                raise ValueError(f"hand {self.hand.name!r} has no sensor file for tactile input")
-            tfs = {k: v.numpy() for k, v in link_tfs.items()}
-            return contacts_in_camera(self.sensors, obs.tactile, tfs)
-        return np.zeros((0, 3))
