@@ -11,24 +11,28 @@ From one view there is no depth for the object, only masks, the posed hand and t
    the surface passes through the touched points.
 4. The occupancy becomes an SDF by Euclidean distance transforms (normalised grid units,
    negative inside) on the sample's grid placement.
+
+Given other frames of the same grasp it is a **multi-view carve** (a visual hull): step 1
+keeps the voxels that no frame saw through (``geometry.fused``: the fused ``visible |
+hidden``), and step 2 the voxels inside the depth band of ``depth_prior`` frames —
+``"reference"`` (the one-view prior, the default) or ``"every"`` (each frame's own band, the
+anchor carried into it). With one frame both are today's baseline.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 from scipy import ndimage
 
 from physgen_ros.geometry.camera import Intrinsics
+from physgen_ros.geometry.fused import FrameEvidence, fused_depth_band, fused_lifted_evidence
 from physgen_ros.geometry.grid import GridPlacement
-from physgen_ros.geometry.lifted import (
-    LIFTED_CHANNELS,
-    depth_anchor,
-    depth_prior_band,
-    lift_pixel_classes,
-    pixel_classes,
-)
+from physgen_ros.geometry.lifted import LIFTED_CHANNELS, depth_anchor
+
+DEPTH_PRIORS = ("reference", "every")
 
 
 def occupancy_to_sdf(occupied: np.ndarray) -> np.ndarray:
@@ -53,6 +57,8 @@ def geometric_baseline(
     contact_points: Any,
     fingertips: Any,
     depth_ratio: float = 1.0,
+    frames: Sequence[FrameEvidence] = (),
+    depth_prior: str = "reference",
 ) -> np.ndarray:
     """The baseline's object SDF on ``placement`` ((R, R, R), [z, y, x], normalised units).
 
@@ -70,7 +76,13 @@ def geometric_baseline(
         Camera-frame fingertips [m] (the depth anchor without contacts).
     depth_ratio : float
         Object depth as a multiple of its image width at the anchor depth.
+    frames : sequence of FrameEvidence
+        Other frames of the grasp, with their ``ref_T_frame`` (the multi-view carve).
+    depth_prior : {"reference", "every"}
+        Whose depth band cuts the carve (module docstring).
     """
+    if depth_prior not in DEPTH_PRIORS:
+        raise ValueError(f"depth_prior must be one of {DEPTH_PRIORS}, got {depth_prior!r}")
     mo = np.asarray(object_mask, dtype=bool)
     mh = np.asarray(hand_mask, dtype=bool)
     if mo.shape != (intrinsics.height, intrinsics.width) or mh.shape != mo.shape:
@@ -85,14 +97,15 @@ def geometric_baseline(
     anchor = depth_anchor(contacts, fingertips)
 
     # 1. viewing cone of M_o, extended into the hand-hidden part of its hull (the lifted
-    #    evidence the model is conditioned on)
-    classes = pixel_classes(mo, mh, intrinsics)
-    lifted = lift_pixel_classes(classes, intrinsics, placement).reshape(len(LIFTED_CHANNELS), -1)
+    #    evidence the model is conditioned on), intersected over the frames
+    views = [FrameEvidence(mo, mh, intrinsics), *frames]
+    lifted = fused_lifted_evidence(views, placement).reshape(len(LIFTED_CHANNELS), -1)
     candidate = lifted[0] + lifted[1] > 0
 
     # 2. depth prior: as deep as the silhouette is wide, around the anchor depth (the lifted
     #    evidence's depth_prior channel)
-    candidate &= depth_prior_band(classes, intrinsics, placement, anchor, depth_ratio).ravel()
+    band_views = views if depth_prior == "every" else views[:1]
+    candidate &= fused_depth_band(band_views, placement, anchor, depth_ratio).ravel()
 
     # 3. not inside the hand; the contacts stay on the object
     occ = candidate.reshape(res, res, res) & (hs >= 0)

@@ -29,7 +29,12 @@ class EvalConfig:
     folder); samples_per_bin : at most this many samples per occlusion bin, evenly spread
     over each bin's samples in folder order (None: all) — the held-out views are mostly
     lightly occluded, so a budget spent evenly over the folder leaves B4/B5 nearly empty;
-    noise_methods : the methods rerun under each noise setting (None: all).
+    noise_methods : the methods rerun under each noise setting (None: all); views : numbers
+    of frames of the same grasp each method fuses (the reference sample, then the next views
+    of its grasp in the folder's order, wrapping: ``protocol.grasp_frames``); 1 is the
+    single-view protocol, and a method with n > 1 frames is reported as ``method@nv``
+    (:func:`view_method`); depth_prior : the multi-view carve's depth band
+    (``eval.baseline``).
     """
 
     test: str
@@ -46,6 +51,8 @@ class EvalConfig:
     noise: tuple[NoiseSpec, ...] = ()
     qualitative: int = 6
     metric_kwargs: dict = field(default_factory=dict)  # evaluate_reconstruction counts (tests)
+    views: tuple[int, ...] = (1,)
+    depth_prior: str = "reference"
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "test", str(self.test))
@@ -93,6 +100,9 @@ class EvalConfig:
             raise ValueError(f"k must be ≥ 1, got {self.k}")
         if self.max_samples is not None and self.max_samples < 1:
             raise ValueError(f"max_samples must be ≥ 1 or None, got {self.max_samples}")
+        object.__setattr__(self, "views", tuple(int(v) for v in self.views))
+        if not self.views or min(self.views) < 1 or len(set(self.views)) != len(self.views):
+            raise ValueError(f"views must be distinct numbers of frames ≥ 1, got {self.views}")
         if self.qualitative < 0:
             raise ValueError(f"qualitative must be ≥ 0, got {self.qualitative}")
 
@@ -106,6 +116,7 @@ class EvalConfig:
     def to_dict(self) -> dict:
         d = asdict(self)
         d["seeds"], d["methods"] = list(self.seeds), list(self.methods)
+        d["views"] = list(self.views)
         d["noise"] = [asdict(n) for n in self.noise]
         if self.noise_methods is not None:
             d["noise_methods"] = list(self.noise_methods)
@@ -122,3 +133,16 @@ def occlusion_bin(ratio: float, bins: int = 5) -> str:
     if not (0.0 <= r <= 1.0):
         raise ValueError(f"occlusion ratio must be in [0, 1], got {r}")
     return f"B{min(int(r * bins), bins - 1) + 1}"
+
+
+def view_method(method: str, views: int) -> str:
+    """The reported name of ``method`` fusing ``views`` frames (``ours``, ``ours@3v``)."""
+    return method if views == 1 else f"{method}@{views}v"
+
+
+def split_view_method(name: str) -> tuple[str, int]:
+    """Inverse of :func:`view_method`."""
+    base, sep, tail = name.rpartition("@")
+    if sep and tail.endswith("v") and tail[:-1].isdigit():
+        return base, int(tail[:-1])
+    return name, 1

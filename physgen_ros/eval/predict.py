@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from physgen_ros.eval.baseline import geometric_baseline
+from physgen_ros.geometry.fused import FrameEvidence, fused_contacts, relative_pose
 from physgen_ros.geometry.grid import GridPlacement
 from physgen_ros.geometry.sdf import sdf_to_mesh
 from physgen_ros.inference.diagnostics import interpenetration_volume_cm3, mean_contact_residual_mm
@@ -55,8 +56,13 @@ def _clean_pose(meta: dict) -> np.ndarray:
     return np.asarray(meta["camera_T_root"], dtype=np.float64)
 
 
-def predict_baseline(obs: Any, arrays: dict, meta: dict, hands: HandCache) -> Prediction:
-    """The baseline on ``obs`` (clean or noisy); the grid placement is the sample's own."""
+def predict_baseline(
+    obs: Any, arrays: dict, meta: dict, hands: HandCache, frames: Sequence[Any] = (),
+    depth_prior: str = "reference",
+) -> Prediction:
+    """The baseline on ``obs`` (clean or noisy); the grid placement is the sample's own.
+    ``frames``: other observations of the grasp (the multi-view carve), placed through their
+    ``camera_T_root`` as the method believes it."""
     t0 = time.perf_counter()
     hand = hands.get(meta.get("hand", "icub_left_hand_mk3"))
     import torch
@@ -78,9 +84,18 @@ def predict_baseline(obs: Any, arrays: dict, meta: dict, hands: HandCache) -> Pr
         if obs.contact_points is None
         else np.asarray(obs.contact_points, dtype=np.float64).reshape(-1, 3)
     )
+    evidence = [
+        FrameEvidence(f.object_mask, f.hand_mask, f.intrinsics,
+                      relative_pose(camera_T_root, f.camera_T_root), f.contact_points)
+        for f in frames
+    ]
+    if evidence:
+        contacts = fused_contacts([FrameEvidence(obs.object_mask, None, obs.intrinsics, None,
+                                                 contacts), *evidence])
     t1 = time.perf_counter()
     sdf = geometric_baseline(
-        obs.object_mask, obs.hand_mask, obs.intrinsics, placement, hand_sdf, contacts, tips
+        obs.object_mask, obs.hand_mask, obs.intrinsics, placement, hand_sdf, contacts, tips,
+        frames=evidence, depth_prior=depth_prior,
     )
     t2 = time.perf_counter()
     vertices, faces = sdf_to_mesh(sdf, placement)  # ValueError: no surface
@@ -94,12 +109,16 @@ def predict_baseline(obs: Any, arrays: dict, meta: dict, hands: HandCache) -> Pr
 
 
 def predict_model(
-    obs: Any, meta: dict, reconstructor: Any, seed: int, k: int, guidance: bool, hands: HandCache
+    obs: Any, meta: dict, reconstructor: Any, seed: int, k: int, guidance: bool, hands: HandCache,
+    frames: Sequence[Any] = (),
 ) -> Prediction:
     sampler = reconstructor.cfg.sampler
     if not guidance:
         sampler = replace(sampler, guidance=replace(sampler.guidance, enabled=False))
-    rec = reconstructor.reconstruct(obs, seed=seed, k=k, sampler=sampler)
+    rec = reconstructor.reconstruct(obs, seed=seed, k=k, sampler=sampler, frames=frames)
+    if rec.views != 1 + len(frames):
+        raise ValueError(f"only {rec.views} of {1 + len(frames)} frames could be fused: "
+                         + "; ".join(f["reason"] for f in rec.frames if not f["fused"]))
     clean = _clean_pose(meta)
     if rec.camera_T_root is not None and np.array_equal(rec.camera_T_root, clean):
         true_hand = rec.hand_sdf

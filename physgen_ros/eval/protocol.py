@@ -53,8 +53,9 @@ import numpy as np
 from physgen_ros.data.catalog import rebuild_object
 from physgen_ros.data.storage import ShardedDataset
 from physgen_ros.eval.aggregate import aggregate, aggregate_per_object, jsonable, per_bin_spread
-from physgen_ros.eval.config import MODEL_METHODS, EvalConfig, occlusion_bin
+from physgen_ros.eval.config import MODEL_METHODS, EvalConfig, occlusion_bin, view_method
 from physgen_ros.eval.metrics import evaluate_reconstruction, is_valid_mesh
+from physgen_ros.eval.multiview import GraspViews, frame_observations, view_angles_deg
 from physgen_ros.eval.noise import NoiseSpec, noise_rng, perturb_observation
 from physgen_ros.eval.predict import (
     HandCache,
@@ -66,6 +67,7 @@ from physgen_ros.eval.predict import (
 )
 from physgen_ros.eval.qualitative import QualitativeRow, pick_spread, render_grid
 from physgen_ros.eval.report import plot_metrics, render_per_object, render_tables
+from physgen_ros.eval.views_report import render_views
 
 
 # -------------------------------------------------------------------------- run
@@ -131,7 +133,8 @@ def _available(
 
 
 def _record(
-    idx: int, meta: dict, b: str, method: str, seed: int, spec: NoiseSpec | None, draw: Any
+    idx: int, meta: dict, b: str, method: str, seed: int, spec: NoiseSpec | None, draw: Any,
+    frames: list[int], angles: list[float],
 ) -> dict[str, Any]:
     """A fresh records.json row (invalid until :func:`_evaluate` fills it)."""
     return {
@@ -145,6 +148,9 @@ def _record(
         "seed": seed,
         "noise": None if spec is None else spec.name,
         "noise_draw": draw,
+        "views": 1 + len(frames),
+        "frame_samples": frames,
+        "view_angles_deg": [round(a, 1) for a in angles],
         "valid": False,
         "metrics": {},
         "timings_ms": {},
@@ -158,20 +164,23 @@ def _predict(
     arrays: dict,
     meta: dict,
     seed: int,
-    k: int,
+    cfg: EvalConfig,
     runners: dict[str, tuple[Any, bool]],
     hands: HandCache,
     clean_cache: dict[str, Prediction] | None,
+    frames: list,
 ) -> Prediction:
-    """One method's prediction; ``clean_cache`` keeps the clean baseline (None: noisy)."""
+    """One method's prediction (``method`` fusing ``obs`` and ``frames``); ``clean_cache``
+    keeps the clean baseline per number of views (None: noisy)."""
     if method != "baseline":
         model, guidance = runners[method]
-        return predict_model(obs, meta, model, seed, k, guidance, hands)
+        return predict_model(obs, meta, model, seed, cfg.k, guidance, hands, frames)
+    name = view_method(method, 1 + len(frames))
     if clean_cache is None:
-        return predict_baseline(obs, arrays, meta, hands)
-    if method not in clean_cache:
-        clean_cache[method] = predict_baseline(obs, arrays, meta, hands)
-    return clean_cache[method]
+        return predict_baseline(obs, arrays, meta, hands, frames, cfg.depth_prior)
+    if name not in clean_cache:
+        clean_cache[name] = predict_baseline(obs, arrays, meta, hands, frames, cfg.depth_prior)
+    return clean_cache[name]
 
 
 def _evaluate(
@@ -272,6 +281,8 @@ def run_eval(
     records: list[dict] = []
     from physgen_ros.data.samples import sample_observation
 
+    grasp_views = GraspViews(ds)
+
     # every ground truth first: a missing or changed mesh file fails before any model runs
     ground_truth = {}
     for idx in indices:
@@ -297,6 +308,9 @@ def run_eval(
                 (gt.vertices, gt.faces),
             )
         clean_baseline: dict[str, Prediction] = {}  # deterministic on clean inputs
+        frames_of = {n_views: grasp_views.frames(idx, n_views) for n_views in cfg.views}
+        angles = {n_views: view_angles_deg(meta, [ds.metadata(i) for i in f])
+                  for n_views, f in frames_of.items()}
         for spec in (None, *cfg.noise):
             run_methods = (
                 methods
@@ -309,31 +323,30 @@ def run_eval(
                     if spec is None
                     else perturb_observation(clean_obs, spec, noise_rng(spec, idx, seed))
                 )
-                for method in run_methods:
-                    key = (idx, method, seed, None if spec is None else spec.name)
-                    if idx not in rows and key in done.records:  # qualitative rows: rerun
-                        records.append(done.records[key])
-                        continue
-                    predict = functools.partial(
-                        _predict,
-                        method,
-                        obs,
-                        arrays,
-                        meta,
-                        seed,
-                        cfg.k,
-                        runners,
-                        hands,
-                        clean_baseline if spec is None else None,
-                    )
-                    rec = _record(idx, meta, b, method, seed, spec, draw)
-                    pred = _evaluate(predict, gt, true_contacts, seed, cfg.metric_kwargs, rec)
-                    records.append(rec)
-                    done.append(rec)
-                    if idx in rows and spec is None and seed == cfg.seeds[0]:
-                        rows[idx].predictions[method] = (
-                            None if pred is None else (pred.vertices, pred.faces)
+                for n_views in cfg.views:
+                    frame_idx = frames_of[n_views]
+                    frame_obs = None  # loaded once a method needs them
+                    for method in run_methods:
+                        name = view_method(method, n_views)
+                        key = (idx, name, seed, None if spec is None else spec.name)
+                        if idx not in rows and key in done.records:  # qualitative rows: rerun
+                            records.append(done.records[key])
+                            continue
+                        if frame_obs is None:
+                            frame_obs = frame_observations(ds, frame_idx, spec, seed)
+                        predict = functools.partial(
+                            _predict, method, obs, arrays, meta, seed, cfg, runners, hands,
+                            clean_baseline if spec is None else None, frame_obs,
                         )
+                        rec = _record(idx, meta, b, name, seed, spec, draw, frame_idx,
+                                      angles[n_views])
+                        pred = _evaluate(predict, gt, true_contacts, seed, cfg.metric_kwargs, rec)
+                        records.append(rec)
+                        done.append(rec)
+                        if idx in rows and spec is None and seed == cfg.seeds[0]:
+                            rows[idx].predictions[name] = (
+                                None if pred is None else (pred.vertices, pred.faces)
+                            )
             if progress:
                 print(
                     f"[eval] {n + 1}/{len(indices)} sample {idx} "
@@ -344,9 +357,12 @@ def run_eval(
     done.close()
     if shard is not None:
         return {"records": records, "files": []}
+    base_methods = methods
+    methods = [view_method(m, n) for m in base_methods for n in cfg.views]
     results = aggregate([r for r in records if r["noise"] is None], methods, cfg.bin_names)
     per_object = aggregate_per_object([r for r in records if r["noise"] is None], methods)
-    noisy = [m for m in methods if cfg.noise_methods is None or m in cfg.noise_methods]
+    noisy = [view_method(m, n) for m in base_methods for n in cfg.views
+             if cfg.noise_methods is None or m in cfg.noise_methods]
     robustness = {
         spec.name: aggregate([r for r in records if r["noise"] == spec.name], noisy, cfg.bin_names)
         for spec in cfg.noise
@@ -379,6 +395,7 @@ def run_eval(
     ablation = [m for m in ("ours", "ours_no_guidance", *cfg.variants) if m in methods]
     (out / "tables.md").write_text(
         render_tables(results, cfg.bin_names, skipped, cfg, robustness, ablation)
+        + render_views(results, records, cfg)
         + render_per_object(per_object)
     )
     files += plot_metrics(results, cfg.bin_names, out) if methods else []

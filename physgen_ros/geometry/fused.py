@@ -47,7 +47,9 @@ from physgen_ros.geometry.lifted import (
     PIXEL_FREE,
     PIXEL_HIDDEN,
     PIXEL_VISIBLE,
+    depth_anchor,
     depth_prior_band,
+    depth_prior_extent,
     lift_pixel_classes,
     pixel_classes,
     point_pixels,
@@ -148,6 +150,30 @@ def fused_lifted_evidence(
         return lifted
     band = depth_prior_band(ref_classes, ref.intrinsics, placement, anchor)
     return np.concatenate([lifted, band[None].astype(np.float32)])
+
+
+def fused_depth_band(
+    frames: Sequence[FrameEvidence],
+    placement: GridPlacement,
+    anchor: Any,
+    depth_ratio: float = 1.0,
+) -> np.ndarray:
+    """``(R, R, R)`` bool: the voxels inside every frame's depth-prior band
+    (``lifted.depth_prior_band`` in that frame's camera, around the reference anchor carried
+    there: the anchor is hand-relative like the contacts). One frame: its band."""
+    pts_ref = depth_anchor(anchor)
+    pts = placement.metric_points().reshape(-1, 3)
+    band = np.ones(len(pts), bool)
+    for f in frames:
+        classes = pixel_classes(f.object_mask, f.hand_mask, f.intrinsics)
+        pts_f, anchor_f = pts, pts_ref
+        if f.ref_T_frame is not None:
+            frame_T_ref = np.linalg.inv(check_transform(f.ref_T_frame, "ref_T_frame"))
+            pts_f = pts @ frame_T_ref[:3, :3].T + frame_T_ref[:3, 3]
+            anchor_f = pts_ref @ frame_T_ref[:3, :3].T + frame_T_ref[:3, 3]
+        z_c, half_depth = depth_prior_extent(classes, f.intrinsics, anchor_f, depth_ratio)
+        band &= np.abs(pts_f[:, 2] - z_c) <= half_depth
+    return band.reshape((placement.resolution,) * 3)
 
 
 def fused_contacts(frames: Sequence[FrameEvidence], merge_m: float = DEFAULT_MERGE_M) -> np.ndarray:

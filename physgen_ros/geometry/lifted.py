@@ -157,6 +157,16 @@ def depth_prior_band(
     The geometric baseline's depth prior (``eval.baseline``) and the ``depth_prior`` channel
     of :func:`lifted_evidence`. ``anchor``: :func:`depth_anchor`'s points.
     """
+    z_c, half_depth = depth_prior_extent(classes, intrinsics, anchor, depth_ratio)
+    z = placement.metric_points()[..., 2]
+    return np.abs(z - z_c) <= half_depth
+
+
+def depth_prior_extent(
+    classes: np.ndarray, intrinsics: Intrinsics, anchor: Any, depth_ratio: float = 1.0
+) -> tuple[float, float]:
+    """``(z_c, half_depth)`` [m] of :func:`depth_prior_band`: the anchor's mean depth and
+    half the band's depth along this camera's z."""
     pts_anchor = depth_anchor(anchor)
     z_c = float(pts_anchor[:, 2].mean())
     rows, cols = np.nonzero((classes == PIXEL_VISIBLE) | (classes == PIXEL_HIDDEN))
@@ -164,8 +174,7 @@ def depth_prior_band(
         raise ValueError("the object mask is empty: no width for the depth prior")
     width_px = max(cols.max() - cols.min() + 1, rows.max() - rows.min() + 1)
     width_m = width_px / intrinsics.fx * z_c
-    z = placement.metric_points()[..., 2]
-    return np.abs(z - z_c) <= 0.5 * depth_ratio * width_m
+    return z_c, 0.5 * depth_ratio * width_m
 
 
 def lifted_evidence(

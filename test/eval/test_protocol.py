@@ -368,3 +368,29 @@ def test_stride_noise_methods_and_resume_after_an_interruption(grasp_dir, tmp_pa
         replace(cfg, noise_methods=("vision_only",))
     with pytest.raises(ValueError, match="sample_stride"):
         replace(cfg, sample_stride=0)
+
+
+def test_views_fuse_the_next_views_of_the_grasp_and_get_their_own_rows(grasp_dir, tmp_path):
+    torch.set_num_threads(1)
+    cfg = EvalConfig(test=str(grasp_dir), seeds=(0,), methods=("ours", "baseline"),
+                     views=(1, 2), qualitative=0, metric_kwargs=QUICK_METRICS,
+                     noise=(NOISE[1],), noise_methods=("baseline",))
+    out = run_eval(cfg, tmp_path, reconstructor=_blob_reconstructor(0))
+    assert set(out["results"]) == {"ours", "ours@2v", "baseline", "baseline@2v"}
+    clean = [r for r in out["records"] if r["noise"] is None]
+    by = {(r["sample"], r["method"]): r for r in clean}
+    for s in (0, 1):  # one grasp, two views: each fuses the other one
+        assert by[(s, "ours@2v")]["frame_samples"] == [1 - s]
+        assert by[(s, "ours")]["frame_samples"] == [] and by[(s, "ours")]["views"] == 1
+        assert by[(s, "baseline@2v")]["valid"] and by[(s, "ours@2v")]["valid"]
+        assert by[(s, "ours@2v")]["view_angles_deg"][0] > 1.0
+    ds = ShardedDataset(grasp_dir)
+    assert set(out["robustness"]["hand_eye_5mm"]) == {"baseline", "baseline@2v"}
+    tables = (tmp_path / "tables.md").read_text()
+    assert "By number of views" in tables and "largest angle" in tables
+    assert "baseline@2v" in tables and len(ds) == 2
+    with pytest.raises(ValueError, match="views"):
+        EvalConfig(test=str(grasp_dir), views=(0,))
+    too_many = EvalConfig(test=str(grasp_dir), methods=("baseline",), views=(3,), qualitative=0)
+    with pytest.raises(ValueError, match="2 views, 3 asked"):
+        run_eval(too_many, tmp_path / "three")

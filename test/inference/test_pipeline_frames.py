@@ -1,0 +1,72 @@
+"""Several frames of one grasp through the Reconstructor (tiny untrained models with the
+lifted stream): every usable frame's evidence reaches the reference grid, a frame that
+cannot be used is named and left out, and no frames is the single-view path."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from physgen_ros.data.samples import sample_observation
+from physgen_ros.geometry.fused import relative_pose
+from physgen_ros.inference.pipeline import Reconstructor, ReconstructorConfig
+from physgen_ros.inference.sampler import SamplerConfig
+from physgen_ros.models.flow import FlowTransformer
+from physgen_ros.models.flow_config import flow_tiny
+from physgen_ros.models.vae import StructureVAE, vae_tiny
+
+
+@pytest.fixture(scope="module")
+def setup(grasp_views):
+    hand, sensors, views = grasp_views
+    obs = [replace(sample_observation(a, m), stamp_ns=100 + i) for i, (a, m) in enumerate(views)]
+    flow = FlowTransformer(replace(flow_tiny(), lifted=True, lifted_depth_prior=True))
+    rec = Reconstructor(StructureVAE(vae_tiny()), flow, hand, sensors,
+                        ReconstructorConfig(sampler=SamplerConfig(steps=2)))
+    return rec, obs
+
+
+def test_fused_frames_carve_the_reference_evidence_and_are_reported(setup):
+    rec, (ref, *others) = setup
+    one = rec.reconstruct(ref)
+    three = rec.reconstruct(ref, frames=others)
+    assert one.views == 1 and three.views == 3
+    assert [f["stamp_ns"] for f in three.frames] == [100, 101, 102]
+    assert all(f["fused"] and f["reason"] is None for f in three.frames)
+    assert three.frames[0]["angle_deg"] == 0.0
+    assert all(f["angle_deg"] > 1.0 for f in three.frames[1:])  # the engine's random views
+    free1, free3 = one.lifted[2].astype(bool), three.lifted[2].astype(bool)
+    assert (free3 >= free1).all() and free3.sum() > free1.sum()  # carved, never un-carved
+    np.testing.assert_array_equal(one.lifted[4], three.lifted[4])  # the reference's prior
+    assert three.placement == one.placement  # the reference places the grid
+    assert three.pose_dict()["views"] == 3 and len(three.pose_dict()["frames"]) == 3
+
+
+def test_no_frames_is_the_single_view_path(setup):
+    rec, (ref, *_) = setup
+    a, b = rec.reconstruct(ref), rec.reconstruct(ref, frames=())
+    np.testing.assert_array_equal(a.sdf, b.sdf)
+    assert a.frames == b.frames and len(a.frames) == 1
+
+
+def test_a_frame_that_cannot_be_used_is_named_and_left_out(setup):
+    rec, (ref, v1, v2) = setup
+    empty = replace(v1, object_mask=np.zeros_like(v1.object_mask))
+    bad_pose = replace(v2, camera_T_root=np.full((4, 4), np.nan))
+    r = rec.reconstruct(ref, frames=[empty, bad_pose])
+    assert r.views == 1
+    assert not r.frames[1]["fused"] and "object mask is empty" in r.frames[1]["reason"]
+    assert not r.frames[2]["fused"] and "camera_T_root" in r.frames[2]["reason"]
+    np.testing.assert_array_equal(r.lifted, rec.reconstruct(ref).lifted)
+
+
+def test_another_frames_contacts_reach_the_reference_through_the_root(setup):
+    rec, (ref, v1, _) = setup
+    only_v1_touch = replace(ref, contact_points=np.zeros((0, 3)))
+    r = rec.reconstruct(only_v1_touch, frames=[v1])
+    ref_T_v1 = relative_pose(ref.camera_T_root, v1.camera_T_root)
+    expected = v1.contact_points @ ref_T_v1[:3, :3].T + ref_T_v1[:3, 3]
+    # the same grasp: v1's contacts land on the reference's own (which it did not report)
+    np.testing.assert_allclose(r.contact_points, expected, atol=1e-9)
+    np.testing.assert_allclose(expected, ref.contact_points, atol=1e-5)
+    assert r.used_touch
