@@ -25,27 +25,19 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-from scipy import ndimage
 
 from physgen_ros.geometry.camera import Intrinsics
-from physgen_ros.geometry.fused import FrameEvidence, fused_depth_band, fused_lifted_evidence
+from physgen_ros.geometry.fused import (
+    FrameEvidence,
+    fused_depth_band,
+    fused_lifted_evidence,
+    occupancy_to_sdf,
+)
 from physgen_ros.geometry.grid import GridPlacement
 from physgen_ros.geometry.lifted import LIFTED_CHANNELS, depth_anchor
 
 DEPTH_PRIORS = ("reference", "every")
-
-
-def occupancy_to_sdf(occupied: np.ndarray) -> np.ndarray:
-    """SDF (normalised units, negative inside) of a boolean ``(R, R, R)`` occupancy grid."""
-    occ = np.asarray(occupied, dtype=bool)
-    res = occ.shape[0]
-    voxel = 2.0 / res
-    if not occ.any():
-        return np.full(occ.shape, 2.0 * np.sqrt(3.0), np.float32)
-    outside = ndimage.distance_transform_edt(~occ)
-    inside = ndimage.distance_transform_edt(occ)
-    # half a voxel puts the zero level between occupied and free voxel centres
-    return (np.where(occ, 0.5 - inside, outside - 0.5) * voxel).astype(np.float32)
+__all__ = ["DEPTH_PRIORS", "geometric_baseline", "occupancy_to_sdf"]
 
 
 def geometric_baseline(

@@ -39,6 +39,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from scipy import ndimage
 
 from physgen_ros.geometry.camera import Intrinsics
 from physgen_ros.geometry.grid import GridPlacement
@@ -195,3 +196,31 @@ def fused_contacts(frames: Sequence[FrameEvidence], merge_m: float = DEFAULT_MER
             pts = pts[d > merge_m]
         kept = np.concatenate([kept, pts])
     return kept
+
+
+def occupancy_to_sdf(occupied: np.ndarray) -> np.ndarray:
+    """SDF (normalised units, negative inside) of a boolean ``(R, R, R)`` occupancy grid."""
+    occ = np.asarray(occupied, dtype=bool)
+    res = occ.shape[0]
+    voxel = 2.0 / res
+    if not occ.any():
+        return np.full(occ.shape, 2.0 * np.sqrt(3.0), np.float32)
+    outside = ndimage.distance_transform_edt(~occ)
+    inside = ndimage.distance_transform_edt(occ)
+    # half a voxel puts the zero level between occupied and free voxel centres
+    return (np.where(occ, 0.5 - inside, outside - 0.5) * voxel).astype(np.float32)
+
+
+def carve_free_space(sdf: Any, free: Any, margin_voxels: float = 1.0) -> np.ndarray:
+    """``sdf`` (R³, normalised units, negative inside) intersected with the voxels no frame
+    saw through (the visual hull of the fused ``free`` channel), the hull grown by
+    ``margin_voxels`` so that a mask edge or a millimetre of pose error does not shave the
+    surface: max(S, S_hull − margin)."""
+    s = np.asarray(sdf, dtype=np.float32)
+    f = np.asarray(free).astype(bool)
+    if s.shape != f.shape:
+        raise ValueError(f"sdf {s.shape} and free {f.shape} differ")
+    if margin_voxels < 0:
+        raise ValueError(f"margin_voxels must be ≥ 0, got {margin_voxels}")
+    hull = occupancy_to_sdf(~f) - margin_voxels * 2.0 / s.shape[0]
+    return np.maximum(s, hull).astype(np.float32)

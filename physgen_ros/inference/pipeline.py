@@ -32,6 +32,7 @@ import numpy as np
 import torch
 
 from physgen_ros.geometry.fused import (
+    carve_free_space,
     fused_contacts,
     fused_lifted_evidence,
     relative_pose,
@@ -68,10 +69,18 @@ class ReconstructorConfig:
     k: int = 1
     seed: int = DEFAULT_SEED
     padding_voxels: float = DEFAULT_PADDING_VOXELS
+    # Several frames (beyond the paper): the sampled shape is intersected with the visual hull
+    # of the fused free space, grown by this many voxels (geometry.fused.carve_free_space);
+    # None: no carve. The flow model was trained on one view's evidence and does not obey
+    # another view's free space by itself. One frame is never carved (today's path).
+    fusion_carve_margin_voxels: float | None = 1.0
 
     def __post_init__(self) -> None:
         if self.k < 1:
             raise ValueError(f"k must be ≥ 1, got {self.k}")
+        m = self.fusion_carve_margin_voxels
+        if m is not None and m < 0:
+            raise ValueError(f"fusion_carve_margin_voxels must be ≥ 0 or None, got {m}")
 
 
 class Reconstructor:
@@ -256,6 +265,11 @@ class Reconstructor:
             contacts = refiner.contacts_moved_m()
 
         sdf = result.best_sdf()[0].numpy()
+        carve = self.cfg.fusion_carve_margin_voxels
+        if others and carve is not None:
+            free = (lifted if lifted is not None
+                    else fused_lifted_evidence(evidence, placement))[2] > 0
+            sdf = carve_free_space(sdf, free, carve)
         try:
             vertices, faces = sdf_to_mesh(sdf, placement)
         except ValueError as exc:

@@ -6,6 +6,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from scipy import ndimage
 
 from physgen_ros.data.samples import sample_observation
 from physgen_ros.geometry.fused import relative_pose
@@ -70,3 +71,19 @@ def test_another_frames_contacts_reach_the_reference_through_the_root(setup):
     np.testing.assert_allclose(r.contact_points, expected, atol=1e-9)
     np.testing.assert_allclose(expected, ref.contact_points, atol=1e-5)
     assert r.used_touch
+
+
+def test_the_fused_shape_is_carved_to_the_visual_hull_of_the_frames(setup):
+    rec, (ref, *others) = setup
+    carved = rec.reconstruct(ref, frames=others)
+    free = carved.lifted[2].astype(bool)
+    # nothing of the object where a view saw through, beyond the margin of one voxel
+    deep = ndimage.distance_transform_edt(free) > 2.0
+    assert deep.sum() > 1000 and (carved.sdf[deep] > 0).all()
+    loose = Reconstructor(rec.vae, rec.flow, rec.hand, rec.sensors,
+                          replace(rec.cfg, fusion_carve_margin_voxels=None))
+    uncarved = loose.reconstruct(ref, frames=others)
+    np.testing.assert_array_equal(carved.lifted, uncarved.lifted)
+    assert (carved.sdf >= uncarved.sdf - 1e-6).all()  # carving only removes
+    with pytest.raises(ValueError, match="margin"):
+        ReconstructorConfig(fusion_carve_margin_voxels=-1.0)
