@@ -115,7 +115,10 @@ def predict_model(
     sampler = reconstructor.cfg.sampler
     if not guidance:
         sampler = replace(sampler, guidance=replace(sampler.guidance, enabled=False))
-    rec = reconstructor.reconstruct(obs, seed=seed, k=k, sampler=sampler, frames=frames)
+    # the protocol chose the frames (eval.multiview): every one is fused, however close
+    fusion = replace(reconstructor.cfg.fusion, max_frames=1 + len(frames), min_view_angle_deg=0.0)
+    rec = reconstructor.reconstruct(obs, seed=seed, k=k, sampler=sampler, frames=frames,
+                                    fusion=fusion)
     if rec.views != 1 + len(frames):
         raise ValueError(f"only {rec.views} of {1 + len(frames)} frames could be fused: "
                          + "; ".join(f["reason"] for f in rec.frames if not f["fused"]))

@@ -35,8 +35,6 @@ from physgen_ros.geometry.fused import (
     carve_free_space,
     fused_contacts,
     fused_lifted_evidence,
-    relative_pose,
-    viewpoint_angle_deg,
 )
 from physgen_ros.geometry.grid import DEFAULT_PADDING_VOXELS
 from physgen_ros.geometry.lifted import depth_anchor
@@ -46,6 +44,7 @@ from physgen_ros.hand.model import HandModel
 from physgen_ros.inference.conditioning import build_conditioning
 from physgen_ros.inference.diagnostics import interpenetration_volume_cm3, mean_contact_residual_mm
 from physgen_ros.inference.frames import Observation, PosedFrame, frame_report, pose_frame
+from physgen_ros.inference.grasp_frames import FusionConfig, select_grasp_frames
 from physgen_ros.inference.hand_refine import HandPoseRefiner
 from physgen_ros.inference.reconstruction import Reconstruction, principal_pose
 from physgen_ros.inference.sampler import PhysicsTargets, SamplerConfig, sample
@@ -69,18 +68,13 @@ class ReconstructorConfig:
     k: int = 1
     seed: int = DEFAULT_SEED
     padding_voxels: float = DEFAULT_PADDING_VOXELS
-    # Several frames (beyond the paper): the sampled shape is intersected with the visual hull
-    # of the fused free space, grown by this many voxels (geometry.fused.carve_free_space);
-    # None: no carve. The flow model was trained on one view's evidence and does not obey
-    # another view's free space by itself. One frame is never carved (today's path).
-    fusion_carve_margin_voxels: float | None = 1.0
+    # several frames of one grasp (beyond the paper): which are fused, and the carve
+    fusion: FusionConfig = field(default_factory=FusionConfig)
 
     def __post_init__(self) -> None:
         if self.k < 1:
             raise ValueError(f"k must be ≥ 1, got {self.k}")
-        m = self.fusion_carve_margin_voxels
-        if m is not None and m < 0:
-            raise ValueError(f"fusion_carve_margin_voxels must be ≥ 0 or None, got {m}")
+
 
 
 class Reconstructor:
@@ -149,22 +143,25 @@ class Reconstructor:
 
     # -------------------------------------------------------------- pipeline
     def pose_frames(
-        self, obs: Observation, frames: Sequence[Observation] = ()
+        self, obs: Observation, frames: Sequence[Observation] = (),
+        fusion: FusionConfig | None = None,
     ) -> tuple[PosedFrame, list[tuple[PosedFrame, np.ndarray]], list[dict]]:
-        """The reference frame posed (its ``ValueError`` is the request's), the other frames
-        that can be fused with their ``ref_T_frame``, and a report of every frame."""
+        """The reference frame posed (its ``ValueError`` is the request's), the frames of its
+        grasp to fuse with their ``ref_T_frame`` (``grasp_frames``), and a report of every
+        frame in the order given (the reference first)."""
         ref = pose_frame(self.hand, self.sensors, obs)
-        target = ref.fingertips.mean(axis=0)  # where the viewpoints are compared
-        fused, report = [], [frame_report(obs, True, angle_deg=0.0)]
+        report: list[dict | None] = [frame_report(obs, True, angle_deg=0.0)]
+        posed, where = [], []
         for f in frames:
             try:
-                posed = pose_frame(self.hand, self.sensors, f)
-                ref_T_f = relative_pose(ref.camera_T_root, posed.camera_T_root)
+                posed.append(pose_frame(self.hand, self.sensors, f))
+                where.append(len(report))
+                report.append(None)
             except ValueError as exc:
-                report.append(frame_report(f, False, f"not fused: {exc}"))
-                continue
-            fused.append((posed, ref_T_f))
-            report.append(frame_report(f, True, angle_deg=viewpoint_angle_deg(ref_T_f, target)))
+                report.append(frame_report(f, False, f"not usable: {exc}"))
+        fused, entries = select_grasp_frames(ref, posed, fusion or self.cfg.fusion)
+        for i, entry in zip(where, entries, strict=True):
+            report[i] = entry
         return ref, fused, report
 
     def reconstruct(
@@ -174,13 +171,16 @@ class Reconstructor:
         k: int | None = None,
         sampler: SamplerConfig | None = None,
         frames: Sequence[Observation] = (),
+        fusion: FusionConfig | None = None,
     ) -> Reconstruction:
         """Reconstruct the held object of ``obs`` (raises ``ValueError`` on bad input).
 
-        ``frames``: earlier frames of the same grasp (the object rigid in the hand, the
-        fingers unchanged); their mask evidence and contacts reach ``obs``'s grid through
-        the hand root (``geometry.fused``). A frame that cannot be used is left out and
-        named in ``Reconstruction.frames``; none given is the single-view path, unchanged.
+        ``frames``: earlier frames, newest first; those of ``obs``'s grasp (the object rigid
+        in the hand, the fingers unchanged) worth fusing (``cfg.fusion``, ``grasp_frames``)
+        lend their mask evidence and contacts to ``obs``'s grid through the hand root
+        (``geometry.fused``). Every frame left out is named in ``Reconstruction.frames``
+        with its reason; none given is the single-view path, unchanged. ``fusion``
+        replaces ``cfg.fusion`` for this call.
         """
         timings: dict[str, float] = {}
         t0 = time.perf_counter()
@@ -191,7 +191,8 @@ class Reconstructor:
             timings[name] = round((now - t0) * 1e3, 1)
             t0 = now
 
-        ref, others, report = self.pose_frames(obs, frames)
+        fusion = fusion or self.cfg.fusion
+        ref, others, report = self.pose_frames(obs, frames, fusion)
         rgb, obj_mask, hand_mask = ref.rgb, ref.object_mask, ref.hand_mask
         camera_T_root, q, tips = ref.camera_T_root, ref.joints, ref.fingertips
         lap("hand_ms")
@@ -265,7 +266,7 @@ class Reconstructor:
             contacts = refiner.contacts_moved_m()
 
         sdf = result.best_sdf()[0].numpy()
-        carve = self.cfg.fusion_carve_margin_voxels
+        carve = fusion.carve_margin_voxels
         if others and carve is not None:
             free = (lifted if lifted is not None
                     else fused_lifted_evidence(evidence, placement))[2] > 0

@@ -10,6 +10,7 @@ from scipy import ndimage
 
 from physgen_ros.data.samples import sample_observation
 from physgen_ros.geometry.fused import relative_pose
+from physgen_ros.inference.grasp_frames import FusionConfig
 from physgen_ros.inference.pipeline import Reconstructor, ReconstructorConfig
 from physgen_ros.inference.sampler import SamplerConfig
 from physgen_ros.models.flow import FlowTransformer
@@ -63,14 +64,18 @@ def test_a_frame_that_cannot_be_used_is_named_and_left_out(setup):
 
 def test_another_frames_contacts_reach_the_reference_through_the_root(setup):
     rec, (ref, v1, _) = setup
-    only_v1_touch = replace(ref, contact_points=np.zeros((0, 3)))
-    r = rec.reconstruct(only_v1_touch, frames=[v1])
+    assert len(ref.contact_points) >= 2
+    missing_one = replace(ref, contact_points=ref.contact_points[1:])
+    # a contact fewer is another grasp by default (grasp_frames); not with this tolerance
+    r = rec.reconstruct(missing_one, frames=[v1], fusion=FusionConfig(contact_tolerance=1.0))
+    assert r.views == 2
     ref_T_v1 = relative_pose(ref.camera_T_root, v1.camera_T_root)
-    expected = v1.contact_points @ ref_T_v1[:3, :3].T + ref_T_v1[:3, 3]
-    # the same grasp: v1's contacts land on the reference's own (which it did not report)
-    np.testing.assert_allclose(r.contact_points, expected, atol=1e-9)
-    np.testing.assert_allclose(expected, ref.contact_points, atol=1e-5)
-    assert r.used_touch
+    through_root = v1.contact_points[0] @ ref_T_v1[:3, :3].T + ref_T_v1[:3, 3]
+    # the reference's own contacts, then v1's that it lacks, carried through the root: the
+    # same grasp, so it lands on the contact the reference did not report
+    np.testing.assert_array_equal(r.contact_points[:-1], ref.contact_points[1:])
+    np.testing.assert_allclose(r.contact_points[-1], through_root, atol=1e-9)
+    np.testing.assert_allclose(through_root, ref.contact_points[0], atol=1e-5)
 
 
 def test_the_fused_shape_is_carved_to_the_visual_hull_of_the_frames(setup):
@@ -81,9 +86,9 @@ def test_the_fused_shape_is_carved_to_the_visual_hull_of_the_frames(setup):
     deep = ndimage.distance_transform_edt(free) > 2.0
     assert deep.sum() > 1000 and (carved.sdf[deep] > 0).all()
     loose = Reconstructor(rec.vae, rec.flow, rec.hand, rec.sensors,
-                          replace(rec.cfg, fusion_carve_margin_voxels=None))
+                          replace(rec.cfg, fusion=FusionConfig(carve_margin_voxels=None)))
     uncarved = loose.reconstruct(ref, frames=others)
     np.testing.assert_array_equal(carved.lifted, uncarved.lifted)
     assert (carved.sdf >= uncarved.sdf - 1e-6).all()  # carving only removes
     with pytest.raises(ValueError, match="margin"):
-        ReconstructorConfig(fusion_carve_margin_voxels=-1.0)
+        FusionConfig(carve_margin_voxels=-1.0)
