@@ -163,6 +163,11 @@ def pointcloud2_to_array(msg: Any) -> np.ndarray:
         names.append(name)
         formats.append(order + _NUMPY_OF[kind])
         offsets.append(f.offset)
+    end = max(o + np.dtype(fmt).itemsize for o, fmt in zip(offsets, formats, strict=True))
+    if int(msg.point_step) < end:
+        raise ValueError(
+            f"point_step {msg.point_step} is smaller than its fields (they end at byte {end})"
+        )
     dtype = np.dtype(
         {"names": names, "formats": formats, "offsets": offsets, "itemsize": msg.point_step}
     )

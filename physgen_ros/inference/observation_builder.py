@@ -7,10 +7,24 @@ the newest complete observation and raises ``ValueError`` (``StaleInput`` for mi
 inputs) naming what is wrong; malformed messages are converted when used, so one bad message
 fails one request and not the stream. Every input may come as
 ``msg_adapters.deferred.Deferred`` (serialised, decoded only when used: the live node).
+
+Two more rules for a robot whose inputs can stop or whose wrist turns:
+
+- **Age on the node's clock.** The newest group is refused when it was completed longer than
+  ``max_input_age`` ago on the receiving clock (monotonic; not the stamps, which a replayed
+  bag keeps from its recording): a camera that fell silent gives ``StaleInput`` naming every
+  image input and how long ago it last arrived, instead of a reconstruction of the past.
+  0 turns the rule off.
+- **Earlier frames.** ``history_frames`` earlier complete groups, ``history_spacing`` apart,
+  are kept (serialised) for fusing the frames of one grasp; :meth:`frames` builds them,
+  newest first, and names those it cannot build (``inference.grasp_frames`` then picks the
+  ones of the current grasp).
 """
 
 from __future__ import annotations
 
+import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -37,10 +51,16 @@ class BuilderConfig:
     tactile_max_age: float = 0.2
     use_hand_mask: bool = True
     use_tactile: bool = True
+    max_input_age: float = 1.0  # [s] on the receiving clock; 0: no bound
+    history_frames: int = 8  # earlier groups kept for fusion (0: the newest only)
+    history_spacing: float = 0.5  # [s] between kept groups (stamps)
 
     def __post_init__(self) -> None:
-        if min(self.sync_slop, self.joint_max_age, self.tactile_max_age) < 0:
-            raise ValueError("sync_slop and max ages must be ≥ 0 s")
+        if min(self.sync_slop, self.joint_max_age, self.tactile_max_age, self.max_input_age,
+               self.history_spacing) < 0:
+            raise ValueError("sync_slop, ages and history_spacing must be ≥ 0 s")
+        if self.history_frames < 0:
+            raise ValueError(f"history_frames must be ≥ 0, got {self.history_frames}")
 
 
 class ObservationBuilder:
@@ -50,14 +70,25 @@ class ObservationBuilder:
     (``hand.mount.FixedMount`` / ``KinematicMount``).
     """
 
-    def __init__(self, hand: HandModel, mount: Any, cfg: BuilderConfig | None = None) -> None:
+    def __init__(
+        self, hand: HandModel, mount: Any, cfg: BuilderConfig | None = None,
+        clock: Callable[[], int] = time.monotonic_ns,
+    ) -> None:
         self.hand, self.cfg = hand, cfg or BuilderConfig()
-        self.mount = mount
+        self.mount, self.clock = mount, clock
         keys = [k for k in IMAGE_KEYS if k != "hand_mask" or self.cfg.use_hand_mask]
         slop = int(self.cfg.sync_slop * 1e9)
-        self.sync = ApproximateTimeSync(keys, slop, jump_ns=max(1_000_000_000, 2 * slop))
-        self.joints = LatestBefore("joint_states", int(self.cfg.joint_max_age * 1e9))
-        self.tactile = LatestBefore("tactile", int(self.cfg.tactile_max_age * 1e9))
+        self.sync = ApproximateTimeSync(
+            keys, slop, jump_ns=max(1_000_000_000, 2 * slop),
+            history_size=self.cfg.history_frames,
+            history_spacing_ns=int(self.cfg.history_spacing * 1e9),
+        )
+        # joints and tactile for the earlier frames too: ~1000 messages span 10 s at 100 Hz
+        capacity = 200 if not self.cfg.history_frames else 2000
+        self.joints = LatestBefore("joint_states", int(self.cfg.joint_max_age * 1e9), capacity)
+        self.tactile = LatestBefore("tactile", int(self.cfg.tactile_max_age * 1e9), capacity)
+        self._received: dict[str, int] = {}  # input → the clock when it last arrived
+        self._latest_received: int | None = None  # the clock when the newest group completed
 
     # --------------------------------------------------------------- inputs
     def add(self, key: str, msg: Any) -> None:
@@ -74,7 +105,14 @@ class ObservationBuilder:
 
     def add_image(self, key: str, msg: Any) -> bool:
         """Buffer image / camera_info / mask ``msg``; True when it completes a group."""
-        return self.sync.add(key, message_stamp_ns(msg), msg) is not None
+        stamp = message_stamp_ns(msg)
+        now = self.clock()
+        self._received[key] = now
+        done = self.sync.add(key, stamp, msg) is not None
+        latest = self.sync.latest()
+        if done and latest is not None and latest[0] == stamp:
+            self._latest_received = now
+        return done
 
     def add_joint_state(self, msg: Any) -> None:
         """Buffer a joint_states message; it is converted (and refused if malformed) when used."""
@@ -99,6 +137,20 @@ class ObservationBuilder:
             return self.mount
         return self.mount.transform(positions)
 
+    def _check_age(self) -> None:
+        if self.cfg.max_input_age <= 0 or self._latest_received is None:
+            return
+        now = self.clock()
+        age = (now - self._latest_received) / 1e9
+        if age <= self.cfg.max_input_age:
+            return
+        last = ", ".join(f"{k} {(now - t) / 1e9:.1f} s ago"
+                         for k, t in sorted(self._received.items(), key=lambda kv: kv[1]))
+        raise StaleInput(
+            f"the newest synchronised image is {age:.1f} s old on the node's clock "
+            f"(max_input_age {self.cfg.max_input_age} s); last received: {last}"
+        )
+
     def observation(self) -> Observation:
         """The newest complete observation."""
         latest = self.sync.latest()
@@ -113,7 +165,22 @@ class ObservationBuilder:
                     else f" (newest stamps differ by more than {self.cfg.sync_slop} s: {seen})"
                 )
             )
-        t, group = latest
+        self._check_age()
+        return self._build(*latest)
+
+    def frames(self) -> tuple[list[Observation], list[dict]]:
+        """The earlier frames kept (newest first) as observations, and a report entry for
+        each that cannot be built (its stamp and why)."""
+        out, failed = [], []
+        for t, group in self.sync.recent():
+            try:
+                out.append(self._build(t, group))
+            except ValueError as exc:
+                failed.append({"stamp_ns": int(t), "fused": False,
+                               "reason": f"not usable: {exc}", "angle_deg": None})
+        return out, failed
+
+    def _build(self, t: int, group: dict[str, Any]) -> Observation:
         group = {k: resolve(m) for k, m in group.items()}
         image = group["image"]
         rgb = image_to_rgb(image)
@@ -123,7 +190,10 @@ class ObservationBuilder:
         positions = self._converted(self.joints, t, joint_state_to_positions)
         missing = [n for n in self.hand.joint_names if n not in positions]
         if missing:
-            raise ValueError(f"joint_states lacks the hand's joints {missing}")
+            got = sorted(positions)
+            shown = ", ".join(got[:12]) + (f", … ({len(got)} in all)" if len(got) > 12 else "")
+            raise ValueError(f"joint_states lacks the hand's joints {missing}; it has: "
+                             f"{shown or 'no joints'}")
         q = {n: positions[n] for n in self.hand.joint_names}
         tactile = (
             self._converted(self.tactile, t, lambda m: pointcloud2_to_readings(m)[0])

@@ -36,11 +36,19 @@ class ApproximateTimeSync:
         slop_ns: int,
         queue_size: int = 10,
         jump_ns: int = 1_000_000_000,
+        history_size: int = 0,
+        history_spacing_ns: int = 0,
     ) -> None:
         if not keys or len(set(keys)) != len(keys):
             raise ValueError(f"keys must be distinct and non-empty, got {list(keys)}")
         if slop_ns < 0 or queue_size < 1 or jump_ns <= slop_ns:
             raise ValueError("slop must be ≥ 0, queue_size ≥ 1 and jump > slop")
+        if history_size < 0 or history_spacing_ns < 0:
+            raise ValueError("history_size and history_spacing must be ≥ 0")
+        # earlier complete groups for fusing frames of one grasp (``recent``), at least
+        # ``history_spacing_ns`` apart so that a few of them span seconds of motion
+        self._history: deque[tuple[int, dict[str, Any]]] = deque(maxlen=max(history_size, 1))
+        self.history_size, self.history_spacing_ns = int(history_size), int(history_spacing_ns)
         self.jump_ns = int(jump_ns)
         self.keys = tuple(keys)
         self.slop_ns = int(slop_ns)
@@ -69,13 +77,27 @@ class ApproximateTimeSync:
                 or stamp_ns >= self._latest[0]
                 or self._latest[0] - stamp_ns > self.jump_ns
             ):
+                if self._latest is not None and self._latest[0] - stamp_ns > self.jump_ns:
+                    self._history.clear()  # time went backwards: another recording
                 self._latest = (int(stamp_ns), group)
+                if self.history_size and (
+                        not self._history
+                        or stamp_ns - self._history[-1][0] >= self.history_spacing_ns):
+                    self._history.append((int(stamp_ns), group))
             return group
 
     def latest(self) -> tuple[int, dict[str, Any]] | None:
         """(pivot stamp, group) of the newest complete group, or None."""
         with self._lock:
             return self._latest
+
+    def recent(self) -> list[tuple[int, dict[str, Any]]]:
+        """Earlier complete groups than :meth:`latest`, newest first (``history_size`` at
+        most, ``history_spacing_ns`` apart)."""
+        with self._lock:
+            if self._latest is None:
+                return []
+            return [h for h in reversed(self._history) if h[0] < self._latest[0]]
 
     def status(self) -> dict[str, int | None]:
         """Newest buffered stamp per stream (None: nothing received) — for error messages."""

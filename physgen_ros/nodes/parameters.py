@@ -12,6 +12,7 @@ from typing import Any
 
 from physgen_ros.geometry.transforms import pose_matrix
 from physgen_ros.hand.model import HandModel
+from physgen_ros.inference.grasp_frames import FusionConfig
 from physgen_ros.inference.observation_builder import BuilderConfig
 from physgen_ros.inference.pipeline import Reconstructor
 from physgen_ros.models.precision import check_precision
@@ -35,19 +36,40 @@ PARAMETERS: dict[str, Any] = {
     "continuous": False,
     "max_rate": 0.5,  # [Hz] continuous mode
     "input_poll_rate": 20.0,  # [Hz] inputs are taken in batches this often (input_polling)
+    "max_input_age": 1.0,  # [s] on the node's clock: an older newest group fails; 0: no bound
+    # frames of one grasp (inference.grasp_frames, observation_builder)
+    "fusion_max_frames": 3,  # the newest frame included; 1: single view
+    "fusion_history_frames": 8,  # earlier groups kept ...
+    "fusion_history_spacing": 0.5,  # [s] ... this far apart (stamps)
+    "fusion_max_frame_age": 5.0,  # [s] before the newest frame
+    "fusion_min_view_angle_deg": 15.0,
+    "fusion_joint_tolerance": 0.05,  # [rad] finger motion that starts a new grasp
+    "fusion_contact_tolerance": 0.005,  # [m] contact motion in the hand that does too
+    "fusion_carve_margin_voxels": 1.0,  # < 0: no carve of the fused shape
 }
 
 
 def configure_reconstructor(rec: Reconstructor, p: Mapping[str, Any]) -> None:
     """Apply ``steps`` (0: the checkpoint's), ``guidance``, ``precision`` (empty: the
-    checkpoint's), ``k`` and ``seed`` to ``rec.cfg``; ValueError on an unknown precision."""
+    checkpoint's), ``k``, ``seed`` and the ``fusion_*`` frame rules to ``rec.cfg``;
+    ValueError on an unknown precision or a bad fusion setting."""
     sampler = rec.cfg.sampler
     if int(p["steps"]) > 0:
         sampler = replace(sampler, steps=int(p["steps"]))
     if p["precision"]:
         sampler = replace(sampler, precision=check_precision(str(p["precision"])))
     sampler = replace(sampler, guidance=replace(sampler.guidance, enabled=bool(p["guidance"])))
-    rec.cfg = replace(rec.cfg, sampler=sampler, k=int(p["k"]), seed=int(p["seed"]))
+    carve = float(p["fusion_carve_margin_voxels"])
+    fusion = FusionConfig(
+        max_frames=int(p["fusion_max_frames"]),
+        max_frame_age=float(p["fusion_max_frame_age"]),
+        min_view_angle_deg=float(p["fusion_min_view_angle_deg"]),
+        joint_tolerance=float(p["fusion_joint_tolerance"]),
+        contact_tolerance=float(p["fusion_contact_tolerance"]),
+        carve_margin_voxels=None if carve < 0 else carve,
+    )
+    rec.cfg = replace(rec.cfg, sampler=sampler, k=int(p["k"]), seed=int(p["seed"]),
+                      fusion=fusion)
 
 
 def mount_from(p: Mapping[str, Any], hand: HandModel) -> Any:
@@ -72,4 +94,8 @@ def builder_config(p: Mapping[str, Any]) -> BuilderConfig:
         tactile_max_age=float(p["tactile_max_age"]),
         use_hand_mask=bool(p["use_hand_mask"]),
         use_tactile=bool(p["use_tactile"]),
+        max_input_age=float(p["max_input_age"]),
+        # no history when a single view is asked for: nothing to keep
+        history_frames=int(p["fusion_history_frames"]) if int(p["fusion_max_frames"]) > 1 else 0,
+        history_spacing=float(p["fusion_history_spacing"]),
     )

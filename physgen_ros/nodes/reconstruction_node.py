@@ -18,7 +18,15 @@ A thin shell over :class:`physgen_ros.inference.pipeline.Reconstructor`:
   list`` shows them then); a bad value fails the activation.
 - Image, masks and camera_info are grouped by approximate time (``sync_slop``); joint_states
   and tactile are the latest at or before the image stamp within ``joint_max_age`` /
-  ``tactile_max_age``.
+  ``tactile_max_age``. A newest group completed more than ``max_input_age`` ago on the
+  node's clock (a camera that fell silent) fails the request, naming each image input and
+  how long ago it last arrived.
+- Frames of one grasp (``fusion_*``): earlier groups are kept (``fusion_history_frames``,
+  ``fusion_history_spacing`` apart); a request fuses those of the newest frame's grasp
+  (fingers and contacts unchanged, recent, from another viewpoint: ``inference.grasp_frames``)
+  up to ``fusion_max_frames``, and the reply and ``/diagnostics`` (``last_views``) say how many
+  and why the others were left out. Each frame's ``camera_T_root`` comes from the mount (the
+  kinematic one moves with the joints); a fixed extrinsic gives no new viewpoint.
 - ``~/reconstruct`` (std_srvs/Trigger) reconstructs the latest group on a worker thread; the
   answer says what failed (missing or stale input, malformed message, bad geometry) and the
   node keeps running. ``continuous: true`` reconstructs at up to ``max_rate`` Hz.
@@ -83,8 +91,10 @@ from physgen_ros.nodes.parameters import (
     configure_reconstructor,
     mount_from,
 )
-from physgen_ros.nodes.status import reconstruction_status
+from physgen_ros.nodes.status import fusion_summary, reconstruction_status
 from physgen_ros.nodes.unheard import unheard_inputs
+
+LOG_THROTTLE_S = 5.0  # each failure kind reaches the log at most this often
 
 
 class ReconstructionNode(LifecycleNode):
@@ -122,6 +132,7 @@ class ReconstructionNode(LifecycleNode):
         self._counts = dict.fromkeys((*IMAGE_KEYS, "joint_states", "tactile"), 0)
         self._rate_prev = (dict(self._counts), time.monotonic())
         self._failures: dict[str, int] = {}
+        self._logged: dict[str, float] = {}  # failure kind → when it was last logged
         self._last_error = ""
         self._healthy = True  # the latest request or input conversion succeeded
         self._successes = 0
@@ -264,10 +275,17 @@ class ReconstructionNode(LifecycleNode):
             self._counts[key] += 1
 
     def _fail(self, kind: str, message: str) -> str:
+        now = time.monotonic()
         with self._stats_lock:
             self._failures[kind] = self._failures.get(kind, 0) + 1
             self._last_error, self._healthy = f"{kind}: {message}", False
-        self.get_logger().warning(message, throttle_duration_sec=5.0)
+            # throttled per kind: rclpy's throttle is per call site, so one shared throttle
+            # here let a frequent kind (a bad stream) hide every other reason
+            due = now - self._logged.get(kind, -1e9) >= LOG_THROTTLE_S
+            if due:
+                self._logged[kind] = now
+        if due:
+            self.get_logger().warning(f"{kind}: {message}")
         return message
 
     def _on_input(self, key: str, msg_type: Any, raw: bytes) -> None:
@@ -283,8 +301,9 @@ class ReconstructionNode(LifecycleNode):
         t0 = time.perf_counter()
         try:
             obs = self.builder.observation()
+            earlier, unusable = self.builder.frames()
             t_obs = time.perf_counter()
-            rec = self.rec.reconstruct(obs)
+            rec = self.rec.reconstruct(obs, frames=earlier)
         except StaleInput as exc:
             return False, self._fail("stale_or_missing_input", str(exc))
         except ValueError as exc:
@@ -313,7 +332,7 @@ class ReconstructionNode(LifecycleNode):
         return True, (
             f"reconstructed in {latency:.0f} ms ({split} ms): {len(rec.faces)} faces, "
             f"interpenetration {rec.interpenetration_cm3:.2f} cm³, touch "
-            f"{'on' if rec.used_touch else 'off'}"
+            f"{'on' if rec.used_touch else 'off'}, {fusion_summary(rec, unusable)}"
         )
 
     def _publish(self, rec: Reconstruction) -> None:

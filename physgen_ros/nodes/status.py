@@ -54,6 +54,8 @@ def reconstruction_status(
             last_interpenetration_cm3=f"{last.interpenetration_cm3:.3f}",
             last_contact_residual_mm=str(last.contact_residual_mm),
             last_used_touch=str(last.used_touch),
+            last_views=str(last.views),
+            last_frames_offered=str(len(last.frames)),
         )
     if unheard:
         values.update({f"unheard_{k}": "; ".join(v) for k, v in unheard.items()})
@@ -62,3 +64,17 @@ def reconstruction_status(
         status.message = note if healthy else f"{error}; {note}"
     status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
     return status
+
+
+def fusion_summary(rec: Reconstruction, unusable: list[dict]) -> str:
+    """One line for the Trigger reply: how many frames were fused and why the others were
+    not (grouped by reason)."""
+    left = [f for f in rec.frames if not f["fused"]] + list(unusable)
+    text = f"{rec.views} view{'s' if rec.views != 1 else ''} fused"
+    if not left:
+        return text
+    reasons: dict[str, int] = {}
+    for f in left:
+        reasons[f["reason"]] = reasons.get(f["reason"], 0) + 1
+    return text + " (left out: " + "; ".join(
+        f"{n}× {r}" if n > 1 else r for r, n in reasons.items()) + ")"

@@ -33,6 +33,7 @@ from rosbags.highlevel import AnyReaderError
 from rosbags.serde import SerdeError
 
 from msg_adapters.bag_layout import GROUND_TRUTH_FILE, OBJECT_MESH_FILE, TOPICS
+from msg_adapters.deferred import message_stamp_ns
 from msg_adapters.factory import rclpy_class
 from physgen_ros.geometry.transforms import pose_matrix
 from physgen_ros.inference.observation_builder import BuilderConfig, ObservationBuilder
@@ -109,7 +110,11 @@ def replay_bag(
     topic_of = {**DEFAULT_TOPICS, **(topics or {})}
     key_of = {topic: key for key, topic in topic_of.items()}
     cfg = builder_cfg or BuilderConfig()
-    builder = ObservationBuilder(rec.hand, _mount(camera_T_root, bag, rec, gt), cfg)
+    # the bag's own clock (the newest stamp read so far) for the builder's age rule: the
+    # replay sees a camera that fell silent in the recording as the live node would have
+    bag_clock = [0]
+    builder = ObservationBuilder(rec.hand, _mount(camera_T_root, bag, rec, gt), cfg,
+                                 clock=lambda: bag_clock[0])
     frames: list[dict] = []
     skipped: dict[str, int] = {}
     last_stamp = None
@@ -127,6 +132,7 @@ def replay_bag(
                 frames.append({"error": f"{topic}: {exc}"})
                 continue
             try:
+                bag_clock[0] = max(bag_clock[0], message_stamp_ns(msg))
                 if key != "tactile" or cfg.use_tactile:
                     builder.add(key, msg)
             except ValueError as exc:
@@ -140,7 +146,11 @@ def replay_bag(
             entry: dict[str, Any] = {"stamp_ns": last_stamp}
             try:
                 obs = builder.observation()
-                result = rec.reconstruct(obs)
+                earlier, unusable = builder.frames()  # fused as the node does
+                result = rec.reconstruct(obs, frames=earlier)
+                entry["views"] = result.views
+                if unusable:
+                    entry["frames_not_built"] = unusable
                 hand = rec.hand.posed_mesh(obs.joint_positions, obs.camera_T_root)
                 folder = out / f"frame_{len(frames):04d}"
                 entry.update(write_outputs(obs, result, folder, hand.vertices, gt_mesh))

@@ -115,3 +115,7 @@ def test_bad_messages_are_rejected(sample):
         pointcloud2_to_readings(msg)
     with pytest.raises(ValueError, match="positions"):
         readings_to_pointcloud2(readings, positions[:-1], "f", 0)
+    msg = readings_to_pointcloud2(readings, positions, "f", 0)
+    msg.point_step = 8  # smaller than the fields it declares
+    with pytest.raises(ValueError, match="point_step 8 is smaller than its fields"):
+        pointcloud2_to_readings(msg)
