@@ -20,6 +20,9 @@
     use_tactile: true           # subscribe tactile; false: touch-free reconstructions
     camera_T_root_xyz: [0.0]    # [m] fixed camera → hand-root extrinsic; [0.0]: the hand's mount
     camera_T_root_rpy: [0.0, 0.0, 0.0]
+    camera_T_root_source: mount # mount: the extrinsic above / the hand's (kinematic) mount;
+                                # topic: subscribe camera_T_root (TransformStamped, camera → root)
+    pose_max_age: 0.1           # [s] camera_T_root at most this much older than the image (topic)
     sync_slop: 0.05             # [s] image / masks / camera_info stamps
     joint_max_age: 0.2          # [s] joint_states at most this much older than the image
     tactile_max_age: 0.2        # [s] tactile likewise
@@ -31,3 +34,15 @@
     continuous: false           # reconstruct continuously ...
     max_rate: 0.5               # [Hz] ... at most this often
     input_poll_rate: 20.0       # [Hz] inputs are taken in batches this often (a thread's wake)
+    max_input_age: 1.0          # [s] on the node's clock: a newest image group older than this
+                                # (a camera that fell silent) fails the request; 0: no bound
+    # Frames of one grasp (the object rigid in the hand): earlier image groups are kept and the
+    # ones of the newest frame's grasp, from other viewpoints, are fused into its reconstruction.
+    fusion_max_frames: 3        # frames fused, the newest included; 1: single view
+    fusion_history_frames: 8    # earlier groups kept ...
+    fusion_history_spacing: 0.5 # [s] ... at least this far apart (stamps): 4 s of motion
+    fusion_max_frame_age: 5.0   # [s] a kept frame older than the newest by more is not fused
+    fusion_min_view_angle_deg: 15.0 # a frame whose viewpoint is within this of a fused one adds nothing
+    fusion_joint_tolerance: 0.05 # [rad] finger motion beyond this starts a new grasp
+    fusion_contact_tolerance: 0.005 # [m] contact motion (in the hand) beyond this does too
+    fusion_carve_margin_voxels: 1.0 # the fused shape is cut to the views' hull grown by this; < 0: no cut

@@ -10,6 +10,9 @@ TOPICS = {
     "object_mask": ("masks/object", "sensor_msgs/msg/Image"),
     "joint_states": ("joint_states", "sensor_msgs/msg/JointState"),
     "tactile": ("tactile", "sensor_msgs/msg/PointCloud2"),
+    # camera optical frame → hand root of each frame (the node's optional pose input); bags
+    # made before it have none, and replay then takes ground_truth.json's pose
+    "camera_T_root": ("camera_T_root", "geometry_msgs/msg/TransformStamped"),
 }
 GROUND_TRUTH_FILE = "ground_truth.json"
 OBJECT_MESH_FILE = "object.ply"

@@ -157,7 +157,8 @@ def flops_by_module(counter) -> dict[str, float]:
 
 
 def bench_stage_a(
-    checkpoint: str | None = None, repeats: int = 3, precision: str | None = None
+    checkpoint: str | None = None, repeats: int = 3, precision: str | None = None,
+    views: int = 1,
 ) -> dict:
     """Stage A inference on one grasp observation: K = 1 and K = 4, guidance on (defaults).
 
@@ -168,6 +169,8 @@ def bench_stage_a(
     folder's, e.g. ``fp32`` on a bf16 machine to time what CPUs without native bf16 run. The
     matmul peak is measured in float32 and bfloat16 in the
     same run, so the achieved fraction of the machine is visible for either precision.
+    ``views`` > 1 also times the fused reconstruction of that many views of the grasp
+    (``views_ms_median``, ``views_over_k1``, its peak-normalised figure) in the same run.
     """
     import resource
 
@@ -208,18 +211,22 @@ def bench_stage_a(
     obj = make_object("bottle", 3)
     grasp = synthesize_grasps(hand, sensors, obj.mesh, seed=0, cfg=GraspConfig(max_grasps=1))[0]
     volume = build_object_volume(obj.mesh.vertices, obj.mesh.faces, resolution=48)
-    arrays, meta = next(
-        grasp_samples(
-            obj, volume, grasp, 0, hand, sensors, 1, np.random.default_rng(0), SampleConfig()
-        )
-    )
-    obs = sample_observation(arrays, meta)
+    if views < 1:
+        raise ValueError(f"views must be ≥ 1, got {views}")
+    samples = list(grasp_samples(
+        obj, volume, grasp, 0, hand, sensors, views, np.random.default_rng(0), SampleConfig()
+    ))
+    obs = sample_observation(*samples[0])  # the first view of a one-view run, as before
+    others = [sample_observation(a, m) for a, m in samples[1:]]
+    fusion = replace(rec.cfg.fusion, max_frames=views, min_view_angle_deg=0.0)
     # the fp32 peak is noisy on shared machines: the best of several short probes, before
     # and after the timed runs
     peaks = [matmul_peak_gflops(repeats=5) for _ in range(3)]
     rec.reconstruct(obs)  # warm-up: allocations, caches, the auto-precision probe
     k1 = time_calls(lambda: rec.reconstruct(obs), repeats, warmup=0)
     k4 = time_calls(lambda: rec.reconstruct(obs, k=4), repeats, warmup=0)
+    fused = (time_calls(lambda: rec.reconstruct(obs, frames=others, fusion=fusion), repeats,
+                        warmup=1) if others else None)
     with flop_counter() as counter:
         stages = rec.reconstruct(obs).timings_ms
     peaks += [matmul_peak_gflops(repeats=5) for _ in range(3)]
@@ -234,6 +241,12 @@ def bench_stage_a(
     ms, ms4 = float(np.median(k1)), float(np.median(k4))
     gflop = counter.get_total_flops() / 1e9
     in_use_peak = peak_bf16 if precision["resolved"] == "bf16" else peak
+    multi = {}
+    if fused is not None:
+        msv = float(np.median(fused))
+        multi = {"views": views, "views_ms_median": round(msv, 1),
+                 "views_over_k1": round(msv / ms, 2),
+                 "views_peak_normalised_gflop": round(msv * peak / 1e3, 1)}
     return {
         "bench": "stage-a",
         "ms_median": round(ms, 1),
@@ -243,6 +256,7 @@ def bench_stage_a(
         # that means the same on every machine
         "peak_normalised_gflop": round(ms * peak / 1e3, 1),
         "k4_peak_normalised_gflop": round(ms4 * peak / 1e3, 1),
+        **multi,
         "stage_ms": stages,
         "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
         "gflop_per_run": round(gflop, 2),

@@ -32,22 +32,29 @@ def _cmd_data_show(args: argparse.Namespace) -> int:
 
 
 def _cmd_data_to_bag(args: argparse.Namespace) -> int:
-    from physgen_ros.data.bags import sample_to_bag
+    from physgen_ros.data.bags import BagConfig, views_to_bag
     from physgen_ros.data.catalog import rebuild_object
+    from physgen_ros.data.grasp_views import GraspViews
     from physgen_ros.data.storage import ShardedDataset
     from physgen_ros.hand.description import HandDescription
     from physgen_ros.touch.sensor_file import load_sensor_file
 
     folder, _, index = args.sample.partition(":")
-    arrays, meta = ShardedDataset(folder)[int(index or 0)]
+    ds = ShardedDataset(folder)
+    first = int(index or 0)
+    # the sample, then the next views of its grasp: a moving viewpoint, the grasp unchanged
+    indices = [first, *GraspViews(ds).frames(first, args.views)] if args.views > 1 else [first]
+    views = [ds[i] for i in indices]
+    meta = views[0][1]
     desc = HandDescription.load(meta.get("hand", "icub_left_hand_mk3"))
     obj = rebuild_object(meta["object"], args.mesh_folder)
-    out = sample_to_bag(
-        arrays,
-        meta,
+    frames = args.frames if args.frames is not None else max(3, args.views)
+    out = views_to_bag(
+        views,
         args.out,
         load_sensor_file(desc.sensors_path()),
         desc.root_link,
+        BagConfig(frames=frames, rate_hz=args.rate),
         object_mesh=obj.mesh,
     )
     print(out)
@@ -82,8 +89,15 @@ def add_data(sub: argparse._SubParsersAction) -> None:
     show.add_argument("--count", type=int, default=8)
     show.add_argument("--seed", type=int, default=0)
     show.set_defaults(func=_cmd_data_show)
-    tobag = dsub.add_parser("to-bag", help="write one grasp sample as an MCAP rosbag2")
+    tobag = dsub.add_parser("to-bag", help="write a grasp sample (or several views of its "
+                            "grasp) as an MCAP rosbag2")
     tobag.add_argument("sample", help="DIR[:INDEX] of a grasp dataset (index 0 by default)")
     tobag.add_argument("out", help="bag folder to create")
+    tobag.add_argument("--views", type=int, default=1,
+                       help="the sample and the next views of its grasp, one per frame in turn "
+                       "(a moving viewpoint; default 1: a static stream)")
+    tobag.add_argument("--frames", type=int, default=None,
+                       help="frames in the bag (default: max(3, views))")
+    tobag.add_argument("--rate", type=float, default=10.0, help="frames per second")
     tobag.add_argument("--mesh-folder", default=None, help="the meshes' folder, if it moved")
     tobag.set_defaults(func=_cmd_data_to_bag)

@@ -65,7 +65,7 @@ def _bench_registry() -> dict[str, Callable[[argparse.Namespace], dict]]:
         "hand-sdf": lambda a: bench_hand.bench_hand_sdf(repeats=max(a.repeats, 1)),
         "data": lambda a: benchmark.bench_data(),
         "stage-a": lambda a: benchmark.bench_stage_a(
-            a.checkpoint, repeats=a.repeats, precision=a.precision
+            a.checkpoint, repeats=a.repeats, precision=a.precision, views=a.views
         ),
         "node": _bench_node,
     }
@@ -159,6 +159,8 @@ def add_bench(sub: argparse._SubParsersAction) -> None:
     bench.add_argument("--repeats", type=int, default=5, help="timed repetitions")
     bench.add_argument("--checkpoint", default=None, help="stage-a, node: Stage A folder")
     bench.add_argument("--steps", type=int, default=None, help="node: sampler steps")
+    bench.add_argument("--views", type=int, default=1,
+                       help="stage-a: also the fused reconstruction of this many views")
     bench.add_argument(
         "--precision",
         choices=("auto", "fp32", "bf16"),

@@ -85,7 +85,8 @@ def _cmd_replay(args: argparse.Namespace) -> int:
 
     rec = Reconstructor.from_checkpoint(args.checkpoint or default_checkpoint())
     summary = replay_bag(
-        args.bag, rec, args.out, args.camera_T_root, topics, max_frames=args.max_frames, log=log
+        args.bag, rec, args.out, args.camera_T_root, topics, max_frames=args.max_frames, log=log,
+        last_only=args.last,
     )
     print(json.dumps({k: v for k, v in summary.items() if k != "frames"}, indent=2))
     if not summary["reconstructed"]:
@@ -143,11 +144,14 @@ def add_replay(sub: argparse._SubParsersAction) -> None:
         "--restamp", action="store_true", help="--live: shift stamps to now (keeps their gaps)"
     )
     rep.add_argument("--checkpoint", default=None, help="Stage A folder (default: shipped)")
+    rep.add_argument("--last", action="store_true",
+                     help="reconstruct only the last frame (fusing the earlier ones of its grasp)")
     rep.add_argument(
         "--camera-T-root",
         dest="camera_T_root",
-        default="ground-truth",
-        help="ground-truth | description | x,y,z,r,p,y (default: %(default)s)",
+        default="auto",
+        help="auto (the bag's camera_T_root stream where it has one, else ground-truth) | "
+        "topic | ground-truth | description | x,y,z,r,p,y (default: %(default)s)",
     )
     rep.add_argument(
         "--remap",

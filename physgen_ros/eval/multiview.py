@@ -14,33 +14,11 @@ from typing import Any
 
 import numpy as np
 
+from physgen_ros.data.grasp_views import GraspViews
 from physgen_ros.eval.noise import NoiseSpec, noise_rng, perturb_observation
 from physgen_ros.geometry.fused import relative_pose, viewpoint_angle_deg
 
-
-class GraspViews:
-    """Dataset indices of every grasp's views, by (object, grasp) in folder order."""
-
-    def __init__(self, ds: Any) -> None:
-        self.ds = ds
-        self._groups: dict[tuple, list[int]] = {}
-        self._key: dict[int, tuple] = {}
-        for i in range(len(ds)):
-            meta = ds.metadata(i)
-            if meta.get("kind") != "grasp":
-                continue
-            key = (meta["object"].get("instance_id"), meta.get("grasp_index"))
-            self._groups.setdefault(key, []).append(i)
-            self._key[i] = key
-
-    def frames(self, idx: int, n: int) -> list[int]:
-        """The n − 1 views after ``idx`` of its grasp (wrapping); ValueError when the grasp
-        has fewer than n views."""
-        group = self._groups[self._key[idx]]
-        if len(group) < n:
-            raise ValueError(f"sample {idx}'s grasp has {len(group)} views, {n} asked for")
-        at = group.index(idx)
-        return [group[(at + j) % len(group)] for j in range(1, n)]
+__all__ = ["GraspViews", "frame_observations", "view_angles_deg"]
 
 
 def frame_observations(

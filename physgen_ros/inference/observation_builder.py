@@ -35,11 +35,13 @@ from msg_adapters.deferred import message_stamp_ns, resolve
 from msg_adapters.image import image_to_mask, image_to_rgb
 from msg_adapters.joint_state import joint_state_to_positions
 from msg_adapters.tactile import pointcloud2_to_readings
+from msg_adapters.transform import transform_to_matrix
 from physgen_ros.hand.model import HandModel
 from physgen_ros.inference.pipeline import Observation
 from physgen_ros.inference.sync import ApproximateTimeSync, LatestBefore, StaleInput
 
 IMAGE_KEYS = ("image", "camera_info", "object_mask", "hand_mask")
+POSE_SOURCES = ("mount", "topic")
 
 
 @dataclass(frozen=True)
@@ -54,6 +56,11 @@ class BuilderConfig:
     max_input_age: float = 1.0  # [s] on the receiving clock; 0: no bound
     history_frames: int = 8  # earlier groups kept for fusion (0: the newest only)
     history_spacing: float = 0.5  # [s] between kept groups (stamps)
+    # where each frame's camera_T_root comes from: "mount" (the builder's mount: fixed, or
+    # kinematic from joint_states) or "topic" (a TransformStamped stream, camera → hand root,
+    # the latest at or before the image stamp within pose_max_age)
+    camera_T_root_source: str = "mount"
+    pose_max_age: float = 0.1
 
     def __post_init__(self) -> None:
         if min(self.sync_slop, self.joint_max_age, self.tactile_max_age, self.max_input_age,
@@ -61,6 +68,11 @@ class BuilderConfig:
             raise ValueError("sync_slop, ages and history_spacing must be ≥ 0 s")
         if self.history_frames < 0:
             raise ValueError(f"history_frames must be ≥ 0, got {self.history_frames}")
+        if self.camera_T_root_source not in POSE_SOURCES:
+            raise ValueError(f"camera_T_root_source must be one of {POSE_SOURCES}, "
+                             f"got {self.camera_T_root_source!r}")
+        if self.pose_max_age < 0:
+            raise ValueError("pose_max_age must be ≥ 0 s")
 
 
 class ObservationBuilder:
@@ -87,12 +99,14 @@ class ObservationBuilder:
         capacity = 200 if not self.cfg.history_frames else 2000
         self.joints = LatestBefore("joint_states", int(self.cfg.joint_max_age * 1e9), capacity)
         self.tactile = LatestBefore("tactile", int(self.cfg.tactile_max_age * 1e9), capacity)
+        self.poses = LatestBefore("camera_T_root", int(self.cfg.pose_max_age * 1e9), capacity)
         self._received: dict[str, int] = {}  # input → the clock when it last arrived
         self._latest_received: int | None = None  # the clock when the newest group completed
 
     # --------------------------------------------------------------- inputs
     def add(self, key: str, msg: Any) -> None:
-        """Buffer ``msg`` of input ``key`` (:data:`IMAGE_KEYS`, ``joint_states``, ``tactile``);
+        """Buffer ``msg`` of input ``key`` (:data:`IMAGE_KEYS`, ``joint_states``, ``tactile``,
+        ``camera_T_root``);
         ValueError when it cannot be buffered (no readable stamp, unknown key)."""
         if key in IMAGE_KEYS:
             self.add_image(key, msg)
@@ -100,6 +114,8 @@ class ObservationBuilder:
             self.add_joint_state(msg)
         elif key == "tactile":
             self.add_tactile(msg)
+        elif key == "camera_T_root":
+            self.poses.add(message_stamp_ns(msg), msg)
         else:
             raise ValueError(f"unknown input {key!r}")
 
@@ -132,7 +148,9 @@ class ObservationBuilder:
         except ValueError as exc:
             raise ValueError(f"{buffer.name}: {exc}") from exc
 
-    def _camera_T_root(self, positions: dict[str, float]) -> np.ndarray:
+    def _camera_T_root(self, positions: dict[str, float], t: int) -> np.ndarray:
+        if self.cfg.camera_T_root_source == "topic":
+            return self._converted(self.poses, t, transform_to_matrix)
         if isinstance(self.mount, np.ndarray):
             return self.mount
         return self.mount.transform(positions)
@@ -206,7 +224,7 @@ class ObservationBuilder:
             hand_mask=hand_mask,
             intrinsics=intr,
             joint_positions=q,
-            camera_T_root=self._camera_T_root(positions),
+            camera_T_root=self._camera_T_root(positions, t),
             tactile=tactile,
             stamp_ns=t,
             frame_id=str(image.header.frame_id),

@@ -25,6 +25,10 @@ PARAMETERS: dict[str, Any] = {
     "use_tactile": True,
     "camera_T_root_xyz": [0.0],  # [x, y, z] [m]; [0.0] (one value): the hand description's mount
     "camera_T_root_rpy": [0.0, 0.0, 0.0],
+    # "mount": the fixed extrinsic above or the hand's mount (kinematic: moves with the
+    # joints); "topic": subscribe camera_T_root (geometry_msgs/TransformStamped)
+    "camera_T_root_source": "mount",
+    "pose_max_age": 0.1,  # [s] camera_T_root before the image stamp (source "topic")
     "sync_slop": 0.05,  # [s] image / masks / camera_info
     "joint_max_age": 0.2,  # [s] before the image stamp
     "tactile_max_age": 0.2,
@@ -95,6 +99,8 @@ def builder_config(p: Mapping[str, Any]) -> BuilderConfig:
         use_hand_mask=bool(p["use_hand_mask"]),
         use_tactile=bool(p["use_tactile"]),
         max_input_age=float(p["max_input_age"]),
+        camera_T_root_source=str(p["camera_T_root_source"]),
+        pose_max_age=float(p["pose_max_age"]),
         # no history when a single view is asked for: nothing to keep
         history_frames=int(p["fusion_history_frames"]) if int(p["fusion_max_frames"]) > 1 else 0,
         history_spacing=float(p["fusion_history_spacing"]),

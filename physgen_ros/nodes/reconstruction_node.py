@@ -56,7 +56,7 @@ from typing import Any
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import PoseStamped
+from geometry_msgs.msg import PoseStamped, TransformStamped
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.exceptions import InvalidHandle
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -129,7 +129,7 @@ class ReconstructionNode(LifecycleNode):
         self._worker = jobs or ThreadPoolExecutor(max_workers=1, thread_name_prefix="reconstruct")
         self._busy = threading.Lock()
         self._stats_lock = threading.Lock()
-        self._counts = dict.fromkeys((*IMAGE_KEYS, "joint_states", "tactile"), 0)
+        self._counts = dict.fromkeys((*IMAGE_KEYS, "joint_states", "tactile", "camera_T_root"), 0)
         self._rate_prev = (dict(self._counts), time.monotonic())
         self._failures: dict[str, int] = {}
         self._logged: dict[str, float] = {}  # failure kind → when it was last logged
@@ -196,6 +196,8 @@ class ReconstructionNode(LifecycleNode):
             inputs.append(("hand_mask", Image, "masks/hand"))
         if self.p["use_tactile"]:
             inputs.append(("tactile", PointCloud2, "tactile"))
+        if self.p["camera_T_root_source"] == "topic":
+            inputs.append(("camera_T_root", TransformStamped, "camera_T_root"))
         g = self._group
         poll_rate = float(self.p["input_poll_rate"])
         if not poll_rate > 0:

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -63,6 +64,8 @@ def decode(reader: Any, raw: bytes, msgtype: str) -> Any:
 
 
 def _mount(spec: str, bag: Path, rec: Reconstructor, gt: dict | None) -> Any:
+    if spec == "topic":
+        return None  # the builder reads the bag's camera_T_root stream
     if spec == "ground-truth":
         if gt is None:
             raise ValueError(f"{bag} has no {GROUND_TRUTH_FILE}: pass --camera-T-root")
@@ -79,22 +82,41 @@ def _mount(spec: str, bag: Path, rec: Reconstructor, gt: dict | None) -> Any:
         values = []
     if len(values) != 6:
         raise ValueError(
-            f"--camera-T-root must be ground-truth, description or x,y,z,r,p,y; got {spec!r}"
+            "--camera-T-root must be auto, topic, ground-truth, description or x,y,z,r,p,y; "
+            f"got {spec!r}"
         )
     return pose_matrix(values[:3], values[3:])
+
+
+def _ground_truth_mesh(mesh: Any, gt: dict | None, stamp_ns: int) -> Any:
+    """The object at its true pose in the frame's camera: a multi-frame bag's
+    ``ground_truth.json`` lists each frame's ``camera_T_object`` by stamp (a moving
+    viewpoint), a single-frame one has one pose."""
+    if mesh is None or gt is None:
+        return None
+    pose = gt.get("camera_T_object")
+    for f in gt.get("frames", ()):
+        if int(f["stamp_ns"]) == int(stamp_ns):
+            pose = f["camera_T_object"]
+    posed = mesh.copy()
+    posed.apply_transform(np.asarray(pose, dtype=np.float64))
+    return posed
 
 
 def replay_bag(
     bag: str | Path,
     rec: Reconstructor,
     out: str | Path,
-    camera_T_root: str = "ground-truth",
+    camera_T_root: str = "auto",
     topics: dict[str, str] | None = None,
     builder_cfg: BuilderConfig | None = None,
     max_frames: int | None = None,
+    last_only: bool = False,
     log: Callable[[str], None] | None = None,
 ) -> dict:
-    """Reconstruct every synchronised frame of ``bag``; return (and write) the summary.
+    """Reconstruct every synchronised frame of ``bag`` (``last_only``: only the last, which
+    fuses the earlier frames of its grasp as a Trigger at the bag's end would); return (and
+    write) the summary.
 
     ``log`` receives the one-line report when the bag had to be recovered (cut or damaged).
     """
@@ -103,18 +125,12 @@ def replay_bag(
         raise FileNotFoundError(f"bag not found: {bag}")
     gt_path = bag / GROUND_TRUTH_FILE if bag.is_dir() else None
     gt = json.loads(gt_path.read_text()) if gt_path is not None and gt_path.is_file() else None
-    gt_mesh = None
+    object_mesh = None
     if gt is not None and (bag / OBJECT_MESH_FILE).is_file():
-        gt_mesh = trimesh.load(bag / OBJECT_MESH_FILE, force="mesh")
-        gt_mesh.apply_transform(np.asarray(gt["camera_T_object"]))
+        object_mesh = trimesh.load(bag / OBJECT_MESH_FILE, force="mesh")
     topic_of = {**DEFAULT_TOPICS, **(topics or {})}
     key_of = {topic: key for key, topic in topic_of.items()}
     cfg = builder_cfg or BuilderConfig()
-    # the bag's own clock (the newest stamp read so far) for the builder's age rule: the
-    # replay sees a camera that fell silent in the recording as the live node would have
-    bag_clock = [0]
-    builder = ObservationBuilder(rec.hand, _mount(camera_T_root, bag, rec, gt), cfg,
-                                 clock=lambda: bag_clock[0])
     frames: list[dict] = []
     skipped: dict[str, int] = {}
     last_stamp = None
@@ -123,8 +139,48 @@ def replay_bag(
             raise ValueError(
                 f"{bag} has no {topic_of['image']!r} topic; topics: {sorted(reader.topics)}"
             )
-        for topic, msgtype, _, raw in reader.messages(key_of):
+        spec = camera_T_root
+        if spec == "auto":  # the bag's own poses where it has them (a moving viewpoint)
+            spec = "topic" if topic_of["camera_T_root"] in reader.topics else "ground-truth"
+        if spec == "topic":
+            cfg = replace(cfg, camera_T_root_source="topic")
+        # the bag's own clock (the newest stamp read so far) for the builder's age rule: the
+        # replay sees a camera that fell silent in the recording as the live node would have
+        bag_clock = [0]
+        builder = ObservationBuilder(rec.hand, _mount(spec, bag, rec, gt), cfg,
+                                     clock=lambda: bag_clock[0])
+        def reconstruct_latest() -> None:
+            entry: dict[str, Any] = {"stamp_ns": pending}
+            try:
+                obs = builder.observation()
+                earlier, unusable = builder.frames()  # fused as the node does
+                result = rec.reconstruct(obs, frames=earlier)
+                entry["views"] = result.views
+                if unusable:
+                    entry["frames_not_built"] = unusable
+                hand = rec.hand.posed_mesh(obs.joint_positions, obs.camera_T_root)
+                folder = out / f"frame_{len(frames):04d}"
+                gt_mesh = _ground_truth_mesh(object_mesh, gt, obs.stamp_ns)
+                entry.update(write_outputs(obs, result, folder, hand.vertices, gt_mesh, earlier))
+                entry["folder"] = str(folder)
+            except ValueError as exc:
+                entry["error"] = str(exc)
+            frames.append(entry)
+
+        def done() -> bool:
+            return max_frames is not None and sum("folder" in f for f in frames) >= max_frames
+
+        # a completed group is reconstructed once a later message (or the end) shows that
+        # everything stamped with it has been read: a bag's messages of one stamp may come in
+        # any order
+        pending = None
+        for topic, msgtype, t_log, raw in reader.messages(key_of):
             key = key_of[topic]
+            if pending is not None and t_log > pending and not last_only:
+                reconstruct_latest()
+                pending = None
+                if done():
+                    break
             try:
                 msg = decode(reader, raw, msgtype)
             except ValueError as exc:
@@ -142,24 +198,9 @@ def replay_bag(
             latest = builder.sync.latest()
             if latest is None or latest[0] == last_stamp:
                 continue
-            last_stamp = latest[0]
-            entry: dict[str, Any] = {"stamp_ns": last_stamp}
-            try:
-                obs = builder.observation()
-                earlier, unusable = builder.frames()  # fused as the node does
-                result = rec.reconstruct(obs, frames=earlier)
-                entry["views"] = result.views
-                if unusable:
-                    entry["frames_not_built"] = unusable
-                hand = rec.hand.posed_mesh(obs.joint_positions, obs.camera_T_root)
-                folder = out / f"frame_{len(frames):04d}"
-                entry.update(write_outputs(obs, result, folder, hand.vertices, gt_mesh))
-                entry["folder"] = str(folder)
-            except ValueError as exc:
-                entry["error"] = str(exc)
-            frames.append(entry)
-            if max_frames is not None and sum("folder" in f for f in frames) >= max_frames:
-                break
+            last_stamp = pending = latest[0]
+        if pending is not None and not done():
+            reconstruct_latest()
         recovered = reader.recovery_summary()
     summary = {
         "bag": str(bag),

@@ -3,10 +3,12 @@
 Each bundled bag (``physgen_ros/sample_bags/``, made by ``physgen data to-bag`` from held-out
 grasps: object families and instances never seen in training) is replayed with
 :func:`physgen_ros.replay.bag_replay.replay_bag` — the synchroniser, ObservationBuilder and
-Reconstructor the live node uses — on the shipped Stage A checkpoint. For every bag it writes the
-mesh (``object.ply``/``object.glb``, metres, camera frame), ``pose.json``, ``preview.png`` and
-``metrics.json`` against the bag's ground truth into ``OUT/<bag>/frame_0000/``, and a
-``summary.json`` for the whole run. Nothing is downloaded.
+Reconstructor the live node uses — on the shipped Stage A checkpoint, reconstructing its last
+frame as a Trigger at the end of the bag would: a bag with a moving viewpoint fuses the
+earlier frames of its grasp. For every bag it writes the mesh (``object.ply``/``object.glb``,
+metres, camera frame), ``pose.json``, ``preview.png`` (``views.png`` too when frames were
+fused) and ``metrics.json`` against the bag's ground truth into ``OUT/<bag>/frame_0000/``, and
+a ``summary.json`` for the whole run. Nothing is downloaded.
 """
 
 from __future__ import annotations
@@ -47,7 +49,9 @@ def run_demo(
         rec.cfg = replace(rec.cfg, sampler=replace(rec.cfg.sampler, steps=int(steps)))
     runs = []
     for bag in bags or bundled_bags():
-        summary = replay_bag(bag, rec, out / bag.name, camera_T_root="ground-truth", max_frames=1)
+        # the bag's last frame, fusing the earlier frames of its grasp (a moving viewpoint;
+        # a static bag's repeated frames add no viewpoint, so that is its single view)
+        summary = replay_bag(bag, rec, out / bag.name, camera_T_root="auto", last_only=True)
         frame = next((f for f in summary["frames"] if "folder" in f), None)
         entry = {"bag": str(bag), "reconstructed": summary["reconstructed"]}
         if frame is not None:
@@ -56,6 +60,7 @@ def run_demo(
             entry["interpenetration_cm3"] = frame.get("interpenetration_cm3")
             entry["contact_residual_mm"] = frame.get("contact_residual_mm")
             entry["timings_ms"] = frame.get("timings_ms")
+            entry["views"] = frame.get("views")
         else:
             entry["errors"] = [f["error"] for f in summary["frames"] if "error" in f]
         runs.append(entry)

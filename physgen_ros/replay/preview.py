@@ -2,7 +2,8 @@
 
 Shared by ``physgen reconstruct``, ``physgen replay`` and the demo, so every caller leaves the
 same files: ``object.ply`` / ``object.glb`` (metres, camera frame), ``pose.json``,
-``preview.png`` and, when ground truth is known, ``metrics.json``.
+``preview.png``, ``views.png`` when several frames were fused (each frame's image with the
+fused mesh projected) and, when ground truth is known, ``metrics.json``.
 """
 
 from __future__ import annotations
@@ -13,14 +14,18 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
+from physgen_ros.geometry.fused import relative_pose
 from physgen_ros.geometry.render import SceneItem, render
 from physgen_ros.inference.pipeline import Observation, Reconstruction
 
 
-def _overlay(obs: Observation, rec: Reconstruction) -> np.ndarray:
-    """The image with the reconstructed surface rendered over it (50 % blend)."""
+def _overlay(obs: Observation, rec: Reconstruction, camera_T_ref: np.ndarray | None = None
+             ) -> np.ndarray:
+    """The image with the reconstructed surface rendered over it (50 % blend); the mesh
+    moved by ``camera_T_ref`` first (another frame's camera; None: the reference's)."""
     mesh = trimesh.Trimesh(rec.vertices, rec.faces, process=False)
-    shown = render(obs.intrinsics, [SceneItem(mesh, np.eye(4), "object")])
+    pose = np.eye(4) if camera_T_ref is None else np.asarray(camera_T_ref, dtype=np.float64)
+    shown = render(obs.intrinsics, [SceneItem(mesh, pose, "object")])
     out = np.asarray(obs.rgb, dtype=np.float64).copy()
     hit = shown.object_mask
     tint = shown.rgb.astype(np.float64) * np.array([0.6, 1.0, 0.6])
@@ -81,14 +86,44 @@ def save_preview(
     return path
 
 
+def save_views_preview(
+    obs: Observation, rec: Reconstruction, frames: list[Observation], path: str | Path
+) -> Path:
+    """PNG: every fused frame's image (the reference first) with the fused mesh projected
+    through the hand root into that frame's camera."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    shown = [(obs, None)] + [
+        (f, relative_pose(f.camera_T_root, obs.camera_T_root)) for f in frames]
+    fig, axes = plt.subplots(1, len(shown), figsize=(4.4 * len(shown), 3.8), squeeze=False)
+    angles = {f["stamp_ns"]: f["angle_deg"] for f in rec.frames}
+    for ax, (f, f_T_ref) in zip(axes[0], shown, strict=True):
+        ax.imshow(_overlay(f, rec, f_T_ref))
+        ax.set_axis_off()
+        what = "reference" if f_T_ref is None else f"{angles.get(f.stamp_ns, 0.0):.0f}° away"
+        ax.set_title(f"frame {f.stamp_ns / 1e9:.2f} s ({what})", fontsize=9)
+    fig.suptitle(f"{rec.views} views fused: the mesh projected into each (green)", fontsize=10)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
+    return path
+
+
 def write_outputs(
     obs: Observation,
     rec: Reconstruction,
     out: str | Path,
     hand_vertices: np.ndarray | None = None,
     gt_mesh: trimesh.Trimesh | None = None,
+    frames: list[Observation] = (),
 ) -> dict:
-    """Write every output file of one reconstruction into ``out``; return the summary."""
+    """Write every output file of one reconstruction into ``out``; return the summary.
+    ``frames``: the earlier frames offered to the reconstruction; those it fused are shown in
+    ``views.png`` beside the reference."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     mesh = trimesh.Trimesh(rec.vertices, rec.faces, process=False)
@@ -99,6 +134,10 @@ def write_outputs(
     save_preview(
         obs, rec, out / "preview.png", hand_vertices, None if gt_mesh is None else gt_mesh.vertices
     )
+    fused = {f["stamp_ns"] for f in rec.frames[1:] if f["fused"]}
+    shown = [f for f in frames if f.stamp_ns in fused]
+    if shown:
+        save_views_preview(obs, rec, shown, out / "views.png")
     if gt_mesh is not None:
         from physgen_ros.eval.metrics import evaluate_reconstruction
 
