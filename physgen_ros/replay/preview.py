@@ -104,7 +104,8 @@ def save_views_preview(
         ax.imshow(_overlay(f, rec, f_T_ref))
         ax.set_axis_off()
         what = "reference" if f_T_ref is None else f"{angles.get(f.stamp_ns, 0.0):.0f}° away"
-        ax.set_title(f"frame {f.stamp_ns / 1e9:.2f} s ({what})", fontsize=9)
+        dt = (f.stamp_ns - obs.stamp_ns) / 1e9
+        ax.set_title(f"frame at {dt:+.2f} s ({what})", fontsize=9)
     fig.suptitle(f"{rec.views} views fused: the mesh projected into each (green)", fontsize=10)
     fig.tight_layout()
     path = Path(path)

@@ -8,6 +8,7 @@ from dataclasses import replace
 import pytest
 import torch
 import yaml
+from blob_model import blob_reconstructor
 from PIL import Image
 
 from physgen_ros.data.generate import GenerateConfig, generate
@@ -20,9 +21,6 @@ from physgen_ros.eval.predict import load_variants
 from physgen_ros.eval.protocol import run_eval
 from physgen_ros.eval.qualitative import CELL_PX, pick_spread
 from physgen_ros.eval.report import TABLE_METRICS
-from physgen_ros.hand.model import HandModel
-from physgen_ros.inference.pipeline import Reconstructor, ReconstructorConfig
-from physgen_ros.inference.sampler import GuidanceConfig, SamplerConfig
 from physgen_ros.models.checkpoint import save_checkpoint
 from physgen_ros.models.flow import FlowTransformer
 from physgen_ros.models.flow_config import flow_tiny
@@ -120,31 +118,6 @@ def test_run_eval_baseline(grasp_dir, tmp_path):
 
 
 # ------------------------------------------------- variants, noise, qualitative, speed
-class _BlobVAE(StructureVAE):
-    """The tiny untrained VAE with its decoder output bent into a sphere (radius ½ of Ω) plus
-    a small model-dependent ripple: a closed mesh of a few thousand faces instead of the
-    ~10⁶-face noise of an untrained decoder, so the metrics stay quick."""
-
-    def decode(self, z: torch.Tensor) -> torch.Tensor:
-        sdf = super().decode(z)
-        u = torch.linspace(-1.0, 1.0, sdf.shape[-1], dtype=sdf.dtype)
-        zz, yy, xx = torch.meshgrid(u, u, u, indexing="ij")
-        return torch.sqrt(xx**2 + yy**2 + zz**2) - 0.5 + 0.02 * torch.tanh(sdf)
-
-
-def _blob_reconstructor(seed: int) -> Reconstructor:
-    torch.manual_seed(seed)
-    hand = HandModel.from_description()
-    sampler = SamplerConfig(steps=2, guidance=GuidanceConfig(start_step=1))
-    return Reconstructor(
-        _BlobVAE(vae_tiny()),
-        FlowTransformer(flow_tiny()),
-        hand,
-        None,
-        ReconstructorConfig(sampler=sampler),
-    )
-
-
 QUICK_METRICS = {"n_surface_points": 2000, "n_emd_points": 256, "n_icp_points": 500}
 NOISE = (
     {"name": "tactile_3mm", "kind": "tactile", "magnitude": 0.003},
@@ -219,8 +192,8 @@ def test_run_eval_variants_noise_qualitative_and_speed(grasp_dir, tmp_path):
     out = run_eval(
         cfg,
         tmp_path,
-        reconstructor=_blob_reconstructor(0),
-        variants={"vision_only": _blob_reconstructor(1)},
+        reconstructor=blob_reconstructor(0),
+        variants={"vision_only": blob_reconstructor(1)},
     )
     methods = ["ours", "ours_no_guidance", "vision_only", "baseline"]
     assert list(out["results"]) == methods
@@ -311,7 +284,7 @@ def test_the_eval_presets_load():
 
 def test_stride_noise_methods_and_resume_after_an_interruption(grasp_dir, tmp_path):
     torch.set_num_threads(1)
-    rec = _blob_reconstructor(0)
+    rec = blob_reconstructor(0)
     calls = []
     reconstruct = rec.reconstruct
     rec.reconstruct = lambda *a, **kw: calls.append(1) or reconstruct(*a, **kw)
@@ -375,7 +348,7 @@ def test_views_fuse_the_next_views_of_the_grasp_and_get_their_own_rows(grasp_dir
     cfg = EvalConfig(test=str(grasp_dir), seeds=(0,), methods=("ours", "baseline"),
                      views=(1, 2), qualitative=0, metric_kwargs=QUICK_METRICS,
                      noise=(NOISE[1],), noise_methods=("baseline",))
-    out = run_eval(cfg, tmp_path, reconstructor=_blob_reconstructor(0))
+    out = run_eval(cfg, tmp_path, reconstructor=blob_reconstructor(0))
     assert set(out["results"]) == {"ours", "ours@2v", "baseline", "baseline@2v"}
     clean = [r for r in out["records"] if r["noise"] is None]
     by = {(r["sample"], r["method"]): r for r in clean}

@@ -94,6 +94,8 @@ class Ros:
             jobs=jobs,
             parameter_overrides=[
                 Parameter("steps", value=2),
+                # the tests pace their own inputs: a loaded machine must not make them stale
+                Parameter("max_input_age", value=60.0),
                 *mount_parameters(meta),
                 *parameters,
             ],

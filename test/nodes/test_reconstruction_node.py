@@ -5,6 +5,8 @@ handling are what is tested); the inputs are a data-engine grasp sample publishe
 topics with the factory the bags use. QoS: sensor data by default, overridable per input.
 """
 
+import time
+
 import pytest
 import rclpy
 from rclpy.lifecycle import TransitionCallbackReturn
@@ -147,3 +149,23 @@ def test_a_bad_qos_override_fails_the_activation(sample):
             node.destroy_node()
     finally:
         rclpy.shutdown(context=context)
+
+
+def test_a_camera_silent_longer_than_the_bound_fails_and_the_next_fresh_frame_succeeds(sample):
+    rec, sensors, arrays, meta = sample
+    ros = Ros(rec, meta, parameters=[Parameter("max_input_age", value=0.5)])
+    try:
+        t = 1_000_000_000
+        ros.publish_until_synced(ros.sample(arrays, meta, sensors, t), t)
+        time.sleep(1.0)  # the camera falls silent
+        stale = ros.trigger()
+        assert not stale.success
+        assert "old on the node's clock" in stale.message and "image" in stale.message
+        assert "s ago" in stale.message and "max_input_age 0.5" in stale.message
+        t = 2_000_000_000
+        ros.publish_until_synced(ros.sample(arrays, meta, sensors, t), t)
+        fresh = ros.trigger()
+        assert fresh.success, fresh.message
+        assert "1 view fused" in fresh.message
+    finally:
+        ros.close()
