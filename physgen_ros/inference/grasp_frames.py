@@ -13,7 +13,7 @@ Frames come newest first; the newest is the reference. Going back in time, a fra
 - **beyond the budget** once ``max_frames`` frames (the reference included) are chosen.
 
 Defaults, chosen for a humanoid turning its wrist while it holds an object: three frames (the
-cost stays ≤ 1.5× one view's; ``physgen bench stage-a --views 3``), from the last 10 s, at
+cost stays ≤ 1.5× one view's; ``physgen bench stage-a --views 3``), from the last 5 s, at
 least 15° apart (the data engine's fused views are a median 93° apart; a wrist turn gives
 tens of degrees a second), 0.05 rad (~3°) of finger motion and 5 mm of contact motion as a
 new grasp (encoder noise is ~0.01 rad; a taxel pitch is ~4.7 mm).
@@ -34,7 +34,7 @@ class FusionConfig:
     """Frames of one grasp (module docstring) and the carve of the fused shape."""
 
     max_frames: int = 3
-    max_frame_age: float = 10.0  # [s] before the reference's stamp
+    max_frame_age: float = 5.0  # [s] before the reference's stamp
     min_view_angle_deg: float = 15.0
     joint_tolerance: float = 0.05  # [rad]
     contact_tolerance: float = 0.005  # [m], in the hand root's frame

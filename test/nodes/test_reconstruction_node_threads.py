@@ -40,9 +40,9 @@ def test_configure_reconstruct_and_diagnostics_keep_torch_on_the_jobs_thread(
     rec = tiny_reconstructor(hand, sensors)
     real_reconstruct = rec.reconstruct
 
-    def reconstruct(obs):
+    def reconstruct(obs, **kwargs):
         recorded.append(("reconstruct", threading.get_ident()))
-        return real_reconstruct(obs)
+        return real_reconstruct(obs, **kwargs)
 
     rec.reconstruct = reconstruct
     jobs = MainThreadJobs(poll_s=0.01)

@@ -14,10 +14,12 @@ import time
 
 import pytest
 import rclpy
+from geometry_msgs.msg import TransformStamped
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import CameraInfo, Image, JointState, PointCloud2
 
+from msg_adapters.bag_layout import TOPICS
 from msg_adapters.factory import stamp_ns
 from physgen_ros.data.bags import BagConfig, sample_to_bag
 from physgen_ros.replay.live import PUBLISHER_QOS, replay_live
@@ -30,6 +32,7 @@ TYPES = {
     "/masks/object": Image,
     "/joint_states": JointState,
     "/tactile": PointCloud2,
+    "/camera_T_root": TransformStamped,
 }
 # every message of a pass stays in the writer's history for a reader that matched late
 QOS = QoSProfile(
@@ -93,7 +96,7 @@ def test_every_topic_arrives_with_its_type_stamps_and_frame(bag, listener):
     assert PUBLISHER_QOS.durability == DurabilityPolicy.VOLATILE
     summary = _replay(path)
     assert summary["counts"] == dict.fromkeys(TYPES, CFG.frames)
-    assert summary["published"] == 6 * CFG.frames and summary["passes"] == 1
+    assert summary["published"] == len(TOPICS) * CFG.frames and summary["passes"] == 1
     assert all(n >= 1 for n in summary["matched"].values())
     assert listener.wait_for(CFG.frames) == dict.fromkeys(TYPES, CFG.frames)
     period, lead = round(1e9 / CFG.rate_hz), round(CFG.sensor_lead_s * 1e9)
@@ -153,7 +156,7 @@ def test_a_cut_bag_publishes_the_messages_it_still_holds(bag, listener, tmp_path
     summary = _replay(cut, rate=4.0, log=lines.append)
     assert len(lines) == 1 and "truncated" in lines[0]
     want = {f"/{t}": n for t, n in summary["recovered"]["files"][0]["counts"].items()}
-    assert summary["counts"] == want and 0 < summary["published"] < 6 * CFG.frames
+    assert summary["counts"] == want and 0 < summary["published"] < len(TOPICS) * CFG.frames
     deadline = time.monotonic() + 20.0
     while time.monotonic() < deadline and listener.wait_for(0, 0) != want:
         time.sleep(0.05)

@@ -24,6 +24,7 @@ from scipy.spatial.transform import Rotation
 from shape_msgs.msg import Mesh
 from std_srvs.srv import Trigger
 
+from msg_adapters.bag_layout import TOPICS
 from msg_adapters.factory import stamp_ns
 from physgen_ros.data.bags import BagConfig, sample_to_bag
 from physgen_ros.inference.pipeline import Reconstructor, ReconstructorConfig
@@ -168,7 +169,7 @@ def test_the_node_fed_by_live_replay_gives_the_replay_output(setup):
         # discovered the replay's publishers is lost, so replay again (same stamps) if so
         for _ in range(3):
             summary = replay_live(bag)
-            assert summary["published"] == 6 * CFG.frames
+            assert summary["published"] == len(TOPICS) * CFG.frames
             if _wait(lambda: ros.has(t_img, t_img - lead), 2.0):
                 break
         assert ros.has(t_img, t_img - lead), "the node never received the last frame"
