@@ -20,9 +20,13 @@ class GraspViews:
             meta = ds.metadata(i)
             if meta.get("kind") != "grasp":
                 continue
-            key = (meta["object"].get("instance_id"), meta.get("grasp_index"))
+            key = (meta.get("object", {}).get("instance_id"), meta.get("grasp_index"))
             self._groups.setdefault(key, []).append(i)
             self._key[i] = key
+
+    def group(self, idx: int) -> list[int]:
+        """Every view of ``idx``'s grasp (``idx`` included), in folder order."""
+        return list(self._groups[self._key[idx]])
 
     def frames(self, idx: int, n: int) -> list[int]:
         """The n − 1 views after ``idx`` of its grasp (wrapping); ValueError when the grasp

@@ -230,7 +230,7 @@ def train_flow(cfg: FlowTrainConfig, dist_info: DistInfo) -> tuple[FitResult, di
     need_hand_sdf = cfg.physics and cfg.loss.hand_sdf == "stored"
 
     def examples(roots: Sequence[str], latents: Sequence[str],
-                 pairs: Sequence[str] = ()) -> FlowExamples:
+                 pairs: Sequence[str] = (), max_views: int = 1) -> FlowExamples:
         return FlowExamples(
             roots,
             latents,
@@ -243,11 +243,13 @@ def train_flow(cfg: FlowTrainConfig, dist_info: DistInfo) -> tuple[FitResult, di
             model.cfg.lifted,
             model.cfg.lifted_depth_prior,
             pairs,
+            max_views,
         )
 
     # reflow pairs (train/reflow.py) replace the training targets only: validation stays the
     # plain flow-matching loss on real latents, the yardstick every model is scored on
-    train_set = examples(cfg.data.train, cfg.data.train_latents, cfg.data.train_pairs)
+    train_set = examples(cfg.data.train, cfg.data.train_latents, cfg.data.train_pairs,
+                         cfg.data.max_views)
     val_set = examples(cfg.data.val, cfg.data.val_latents) if cfg.data.val else None
     # 5. Train; the EMA weights are exported to cfg.out/model and scored on val_set.
     start = _start_update(cfg)

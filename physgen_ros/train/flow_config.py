@@ -118,9 +118,15 @@ class FlowDataConfig(DataConfig):
     # reflow (issue 15, train/reflow.py): one pairs folder per train folder; the examples are
     # then the views with a pair, x0 the teacher's sample and ε its noise. Empty: plain FM.
     train_pairs: tuple[str, ...] = ()
+    # frames of one grasp fused into each training example's lifted evidence, n drawn from
+    # 1..max_views (train/flow_data.py; the live path's fusion). Validation stays one view:
+    # the yardstick every model is scored on.
+    max_views: int = 1
 
     def __post_init__(self) -> None:
         super().__post_init__()
+        if self.max_views < 1:
+            raise ValueError(f"data.max_views must be ≥ 1, got {self.max_views}")
         for split in ("train", "val"):
             folders, latents = getattr(self, split), getattr(self, f"{split}_latents")
             if len(folders) != len(latents):

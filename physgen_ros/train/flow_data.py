@@ -14,10 +14,17 @@ import torch
 import torch.nn.functional as F
 from torch.utils.data import Dataset
 
+from physgen_ros.data.grasp_views import GraspViews
 from physgen_ros.data.storage import ShardedDataset
 from physgen_ros.geometry.camera import Intrinsics
+from physgen_ros.geometry.fused import (
+    FrameEvidence,
+    fused_contacts,
+    fused_lifted_evidence,
+    relative_pose,
+)
 from physgen_ros.geometry.grid import GridPlacement
-from physgen_ros.geometry.lifted import depth_anchor, lifted_evidence
+from physgen_ros.geometry.lifted import depth_anchor
 from physgen_ros.touch.contacts import touch_tensor
 from physgen_ros.train.flow_config import STAGES
 from physgen_ros.train.latents import check_latents
@@ -59,6 +66,12 @@ class FlowExamples(Dataset):
         The VAE resolution R (stored grids are pooled to it).
     canvas : int
         The model's image canvas W (stored canvases are pooled to it).
+    max_views : int
+        With the lifted stream: each example fuses the lifted evidence (and the contacts) of
+        n frames of its grasp, n drawn uniformly from 1..max_views per example (``torch``'s
+        generator, seeded by the trainer), the other n − 1 views drawn from its grasp's
+        views in the folder (``geometry.fused``, the function the live path calls), so one
+        frame keeps working as well as several. 1: the single-view evidence.
     """
 
     def __init__(
@@ -74,6 +87,7 @@ class FlowExamples(Dataset):
         lifted: bool = False,
         lifted_depth_prior: bool = False,
         pair_roots: Sequence[str | Path] = (),
+        max_views: int = 1,
     ) -> None:
         if not roots:
             raise ValueError("no dataset folders given")
@@ -84,7 +98,11 @@ class FlowExamples(Dataset):
         self.stage, self.resolution, self.canvas = stage, int(resolution), int(canvas)
         self.with_hand_sdf, self.masks, self.lifted = bool(hand_sdf), bool(masks), bool(lifted)
         self.depth_prior = bool(lifted_depth_prior)
+        if max_views < 1:
+            raise ValueError(f"max_views must be ≥ 1, got {max_views}")
+        self.max_views = int(max_views)
         self.sets = [ShardedDataset(r) for r in roots]
+        self.views = [GraspViews(ds) for ds in self.sets] if self.max_views > 1 else None
         self.latents = [
             check_latents(lr, ds, vae_id) for lr, ds in zip(latent_roots, self.sets, strict=True)
         ]
@@ -105,6 +123,18 @@ class FlowExamples(Dataset):
                                                                        strict=True)]
         self.index = [(d, i) for d, ds in enumerate(self.sets) for i in range(len(ds))
                       if self.pairs is None or i in self.pairs[d]]
+
+    def _other_views(self, d: int, i: int) -> list[tuple[dict, dict]]:
+        """The n − 1 other views of sample ``i``'s grasp this example fuses (module doc)."""
+        if self.views is None:
+            return []
+        group = self.views[d].group(i)
+        n = int(torch.randint(1, min(self.max_views, len(group)) + 1, ()).item())
+        if n == 1:
+            return []
+        rest = [j for j in group if j != i]
+        pick = torch.randperm(len(rest))[: n - 1].tolist()
+        return [self.sets[d][rest[k]] for k in pick]
 
     def __len__(self) -> int:
         return len(self.index)
@@ -131,9 +161,10 @@ class FlowExamples(Dataset):
             out["object_mask"] = _pool_to(m_o, self.canvas, where)
             out["hand_mask"] = _pool_to(m_h, self.canvas, where)
         placement = GridPlacement.from_dict({**meta["placement"], "resolution": self.resolution})
+        others = self._other_views(d, i) if self.lifted else []
         if self.lifted:
             out["lifted"] = torch.from_numpy(
-                sample_lifted_evidence(arrays, meta, placement, self.depth_prior))
+                sample_lifted_evidence(arrays, meta, placement, self.depth_prior, others))
         if self.stage == "finetune":
             if "hand_latent" not in lat:
                 raise ValueError(f"{where}: no hand latent (a grasp sample without hand_sdf?)")
@@ -146,23 +177,29 @@ class FlowExamples(Dataset):
 
 
 def sample_lifted_evidence(
-    arrays: dict[str, np.ndarray], meta: dict, placement: GridPlacement, depth_prior: bool = False
+    arrays: dict[str, np.ndarray], meta: dict, placement: GridPlacement, depth_prior: bool = False,
+    others: Sequence[tuple[dict, dict]] = (),
 ) -> np.ndarray:
     """The lifted evidence of a stored sample (raw masks, intrinsics; ``placement`` at the
-    resolution wanted): the same :func:`~physgen_ros.geometry.lifted.lifted_evidence` call as the
-    live path's. ``depth_prior``: with the fifth channel, anchored as the live path anchors
-    it (the contacts, else the fingertips of the stored joints and ``camera_T_root``)."""
+    resolution wanted): the same :func:`~physgen_ros.geometry.fused.fused_lifted_evidence`
+    call as the live path's, fusing ``others`` (stored views of the same grasp) through the
+    hand root. ``depth_prior``: with the fifth channel, anchored as the live path anchors it
+    (the contacts, else the fingertips of the stored joints and ``camera_T_root``)."""
     anchor = None
+    ref_pose = np.asarray(meta["camera_T_root"]) if others else None
+    frames = [FrameEvidence(arrays["object_mask"], arrays.get("hand_mask"),
+                            Intrinsics(**meta["intrinsics"]), None,
+                            arrays.get("contact_points"))]
+    frames += [FrameEvidence(a["object_mask"], a.get("hand_mask"), Intrinsics(**m["intrinsics"]),
+                             relative_pose(ref_pose, m["camera_T_root"]), a.get("contact_points"))
+               for a, m in others]
     if depth_prior:
-        contacts = arrays.get("contact_points")
+        contacts = fused_contacts(frames) if others else arrays.get("contact_points")
         tips = None
         if contacts is None or not len(contacts):
             tips = _fingertips(meta)
         anchor = depth_anchor(contacts, tips)
-    return lifted_evidence(
-        arrays["object_mask"], arrays.get("hand_mask"), Intrinsics(**meta["intrinsics"]),
-        placement, anchor,
-    )
+    return fused_lifted_evidence(frames, placement, anchor)
 
 
 _HANDS: dict[str, Any] = {}
