@@ -42,13 +42,14 @@ def _cmd_data_to_bag(args: argparse.Namespace) -> int:
     folder, _, index = args.sample.partition(":")
     ds = ShardedDataset(folder)
     first = int(index or 0)
-    # the sample, then the next views of its grasp: a moving viewpoint, the grasp unchanged
-    indices = [first, *GraspViews(ds).frames(first, args.views)] if args.views > 1 else [first]
+    # the next views of the sample's grasp, then the sample: a moving viewpoint, the grasp
+    # unchanged, and the last frame (what a Trigger at the end reconstructs) is the sample
+    indices = [*GraspViews(ds).frames(first, args.views), first] if args.views > 1 else [first]
     views = [ds[i] for i in indices]
-    meta = views[0][1]
+    meta = views[-1][1]
     desc = HandDescription.load(meta.get("hand", "icub_left_hand_mk3"))
     obj = rebuild_object(meta["object"], args.mesh_folder)
-    frames = args.frames if args.frames is not None else max(3, args.views)
+    frames = args.frames if args.frames is not None else (3 if args.views == 1 else args.views)
     out = views_to_bag(
         views,
         args.out,
@@ -94,10 +95,11 @@ def add_data(sub: argparse._SubParsersAction) -> None:
     tobag.add_argument("sample", help="DIR[:INDEX] of a grasp dataset (index 0 by default)")
     tobag.add_argument("out", help="bag folder to create")
     tobag.add_argument("--views", type=int, default=1,
-                       help="the sample and the next views of its grasp, one per frame in turn "
-                       "(a moving viewpoint; default 1: a static stream)")
+                       help="the next N - 1 views of the sample's grasp, then the sample, one "
+                       "per frame in turn (a moving viewpoint; default 1: a static stream)")
     tobag.add_argument("--frames", type=int, default=None,
-                       help="frames in the bag (default: max(3, views))")
+                       help="frames in the bag (default: 3 for one view, else N: the last "
+                       "frame is the sample)")
     tobag.add_argument("--rate", type=float, default=10.0, help="frames per second")
     tobag.add_argument("--mesh-folder", default=None, help="the meshes' folder, if it moved")
     tobag.set_defaults(func=_cmd_data_to_bag)

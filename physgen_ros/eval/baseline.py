@@ -14,7 +14,8 @@ From one view there is no depth for the object, only masks, the posed hand and t
 
 Given other frames of the same grasp it is a **multi-view carve** (a visual hull): step 1
 keeps the voxels that no frame saw through (``geometry.fused``: the fused ``visible |
-hidden``), and step 2 the voxels inside the depth band of ``depth_prior`` frames —
+hidden``) and that lie behind the fingers each frame sees (``in_front_of_hand``: the posed
+hand's depth), and step 2 the voxels inside the depth band of ``depth_prior`` frames —
 ``"reference"`` (the one-view prior, the default) or ``"every"`` (each frame's own band, the
 anchor carried into it). With one frame both are today's baseline.
 """
@@ -31,6 +32,7 @@ from physgen_ros.geometry.fused import (
     FrameEvidence,
     fused_depth_band,
     fused_lifted_evidence,
+    in_front_of_hand,
     occupancy_to_sdf,
 )
 from physgen_ros.geometry.grid import GridPlacement
@@ -51,6 +53,7 @@ def geometric_baseline(
     depth_ratio: float = 1.0,
     frames: Sequence[FrameEvidence] = (),
     depth_prior: str = "reference",
+    hand_depth: Any | None = None,
 ) -> np.ndarray:
     """The baseline's object SDF on ``placement`` ((R, R, R), [z, y, x], normalised units).
 
@@ -72,6 +75,9 @@ def geometric_baseline(
         Other frames of the grasp, with their ``ref_T_frame`` (the multi-view carve).
     depth_prior : {"reference", "every"}
         Whose depth band cuts the carve (module docstring).
+    hand_depth : (H, W) or None
+        The posed hand's depth image of this view (with ``frames``: the space between each
+        camera and the fingers it sees is carved too, as the model's fused shape is).
     """
     if depth_prior not in DEPTH_PRIORS:
         raise ValueError(f"depth_prior must be one of {DEPTH_PRIORS}, got {depth_prior!r}")
@@ -90,9 +96,11 @@ def geometric_baseline(
 
     # 1. viewing cone of M_o, extended into the hand-hidden part of its hull (the lifted
     #    evidence the model is conditioned on), intersected over the frames
-    views = [FrameEvidence(mo, mh, intrinsics), *frames]
+    views = [FrameEvidence(mo, mh, intrinsics, hand_depth=hand_depth), *frames]
     lifted = fused_lifted_evidence(views, placement).reshape(len(LIFTED_CHANNELS), -1)
     candidate = lifted[0] + lifted[1] > 0
+    if frames:
+        candidate &= ~in_front_of_hand(views, placement).ravel()
 
     # 2. depth prior: as deep as the silhouette is wide, around the anchor depth (the lifted
     #    evidence's depth_prior channel)

@@ -20,6 +20,7 @@ import numpy as np
 from physgen_ros.eval.baseline import geometric_baseline
 from physgen_ros.geometry.fused import FrameEvidence, fused_contacts, relative_pose
 from physgen_ros.geometry.grid import GridPlacement
+from physgen_ros.geometry.render import SceneItem, render
 from physgen_ros.geometry.sdf import sdf_to_mesh
 from physgen_ros.inference.diagnostics import interpenetration_volume_cm3, mean_contact_residual_mm
 
@@ -84,18 +85,24 @@ def predict_baseline(
         if obs.contact_points is None
         else np.asarray(obs.contact_points, dtype=np.float64).reshape(-1, 3)
     )
+    def depth(pose: np.ndarray, joints: Any, intrinsics: Any) -> np.ndarray:
+        mesh = hand.posed_mesh(hand.joint_vector(dict(joints)), pose)
+        return render(intrinsics, [SceneItem(mesh, np.eye(4), "hand")]).depth
+
     evidence = [
         FrameEvidence(f.object_mask, f.hand_mask, f.intrinsics,
-                      relative_pose(camera_T_root, f.camera_T_root), f.contact_points)
+                      relative_pose(camera_T_root, f.camera_T_root), f.contact_points,
+                      depth(np.asarray(f.camera_T_root, float), f.joint_positions, f.intrinsics))
         for f in frames
     ]
+    ref_depth = depth(camera_T_root, obs.joint_positions, obs.intrinsics) if frames else None
     if evidence:
         contacts = fused_contacts([FrameEvidence(obs.object_mask, None, obs.intrinsics, None,
                                                  contacts), *evidence])
     t1 = time.perf_counter()
     sdf = geometric_baseline(
         obs.object_mask, obs.hand_mask, obs.intrinsics, placement, hand_sdf, contacts, tips,
-        frames=evidence, depth_prior=depth_prior,
+        frames=evidence, depth_prior=depth_prior, hand_depth=ref_depth,
     )
     t2 = time.perf_counter()
     vertices, faces = sdf_to_mesh(sdf, placement)  # ValueError: no surface

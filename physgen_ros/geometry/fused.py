@@ -68,7 +68,9 @@ class FrameEvidence:
 
     object_mask, hand_mask : (H, W) bool (hand None: no hand); intrinsics : of the image;
     ref_T_frame : (4, 4) this camera's frame in the reference camera's frame (None: this is
-    the reference frame); contact_points : (K, 3) contacts in this camera's frame [m].
+    the reference frame); contact_points : (K, 3) contacts in this camera's frame [m];
+    hand_depth : (H, W) depth of the posed hand's surface [m], 0 off the hand (for
+    :func:`in_front_of_hand`).
     """
 
     object_mask: np.ndarray
@@ -76,6 +78,8 @@ class FrameEvidence:
     intrinsics: Intrinsics
     ref_T_frame: np.ndarray | None = None
     contact_points: np.ndarray | None = None
+    # (H, W) camera z [m] of the posed hand's visible surface, 0 where no hand (the FK render)
+    hand_depth: np.ndarray | None = None
 
 
 def relative_pose(camera_ref_T_root: Any, camera_k_T_root: Any) -> np.ndarray:
@@ -151,6 +155,37 @@ def fused_lifted_evidence(
         return lifted
     band = depth_prior_band(ref_classes, ref.intrinsics, placement, anchor)
     return np.concatenate([lifted, band[None].astype(np.float32)])
+
+
+def in_front_of_hand(
+    frames: Sequence[FrameEvidence], placement: GridPlacement, margin_voxels: float = 1.0
+) -> np.ndarray:
+    """``(R, R, R)`` bool: reference voxels that some frame sees, on a pixel its image shows
+    as hand (hand mask, not object), nearer its camera than the posed hand's surface there by
+    more than ``margin_voxels`` (the posed hand is
+    known, so the space between the camera and the visible fingers is free; the lifted
+    channels leave a hand pixel's whole ray without evidence). Frames without
+    ``hand_depth`` add nothing."""
+    pts = placement.metric_points().reshape(-1, 3)
+    out = np.zeros(len(pts), bool)
+    margin = margin_voxels * placement.voxel_size
+    for f in frames:
+        if f.hand_depth is None:
+            continue
+        depth = np.asarray(f.hand_depth, dtype=np.float64)
+        if f.hand_mask is None:
+            continue
+        # only where the image shows the hand: behind the object the render's hand is hidden
+        seen = (np.asarray(f.hand_mask) > 0) & ~(np.asarray(f.object_mask) > 0)
+        depth = np.where(seen, depth, 0.0)
+        pts_f = pts
+        if f.ref_T_frame is not None:
+            frame_T_ref = np.linalg.inv(check_transform(f.ref_T_frame, "ref_T_frame"))
+            pts_f = pts @ frame_T_ref[:3, :3].T + frame_T_ref[:3, 3]
+        rows, cols, inside = point_pixels(f.intrinsics, pts_f)
+        d = np.where(inside, depth[rows, cols], 0.0)
+        out |= (d > 0) & (pts_f[:, 2] < d - margin)
+    return out.reshape((placement.resolution,) * 3)
 
 
 def fused_depth_band(

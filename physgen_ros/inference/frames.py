@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
+import trimesh
 
 from physgen_ros.geometry.camera import Intrinsics
 from physgen_ros.geometry.fused import FrameEvidence
@@ -68,11 +69,18 @@ class PosedFrame:
     fingertips: np.ndarray  # (F, 3) camera frame [m]
     hand_vertices: np.ndarray  # (V, 3) the posed hand mesh, camera frame [m]
     contacts: np.ndarray  # (K, 3) camera frame [m]; empty: none
+    hand_mesh: trimesh.Trimesh | None = None  # the posed hand, camera frame [m]
 
-    def evidence(self, ref_T_frame: np.ndarray | None = None) -> FrameEvidence:
-        """This frame's masks and contacts for ``geometry.fused`` (None: the reference)."""
+    def evidence(self, ref_T_frame: np.ndarray | None = None,
+                 with_depth: bool = False) -> FrameEvidence:
+        """This frame's masks and contacts for ``geometry.fused`` (None: the reference);
+        ``with_depth``: also the posed hand's depth image (one render)."""
+        depth = None
+        if with_depth and self.hand_mesh is not None:
+            depth = render(self.obs.intrinsics,
+                           [SceneItem(self.hand_mesh, np.eye(4), "hand")]).depth
         return FrameEvidence(self.object_mask, self.hand_mask, self.obs.intrinsics,
-                             ref_T_frame, self.contacts)
+                             ref_T_frame, self.contacts, depth)
 
 
 def _check_images(obs: Observation) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -134,7 +142,7 @@ def pose_frame(hand: HandModel, sensors: HandSensors | None, obs: Observation) -
         )
     contacts = observation_contacts(obs, hand, sensors, link_tfs)
     return PosedFrame(obs, rgb, obj_mask, hand_mask, camera_T_root, q, tips,
-                      np.asarray(hand_mesh.vertices), contacts)
+                      np.asarray(hand_mesh.vertices), contacts, hand_mesh)
 
 
 def frame_report(obs: Observation, fused: bool, reason: str | None = None,

@@ -35,6 +35,7 @@ from physgen_ros.geometry.fused import (
     carve_free_space,
     fused_contacts,
     fused_lifted_evidence,
+    in_front_of_hand,
 )
 from physgen_ros.geometry.grid import DEFAULT_PADDING_VOXELS
 from physgen_ros.geometry.lifted import depth_anchor
@@ -268,8 +269,13 @@ class Reconstructor:
         sdf = result.best_sdf()[0].numpy()
         carve = fusion.carve_margin_voxels
         if others and carve is not None:
+            # the views' hull: what any view saw through, and the space between each camera
+            # and the fingers it sees (the posed hand's depth, one render a frame)
             free = (lifted if lifted is not None
                     else fused_lifted_evidence(evidence, placement))[2] > 0
+            seen = [ref.evidence(with_depth=True)] + [
+                f.evidence(ref_T_f, with_depth=True) for f, ref_T_f in others]
+            free |= in_front_of_hand(seen, placement, carve)
             sdf = carve_free_space(sdf, free, carve)
         try:
             vertices, faces = sdf_to_mesh(sdf, placement)
