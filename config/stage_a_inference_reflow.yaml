@@ -1,12 +1,12 @@
-# Inference defaults for a reflowed student (config/train_flow_reflow.yaml; issue 15, since
-# session 14): a few Euler steps of one transformer call each (cfg_strength 0: the teacher's
-# CFG is in the student), physics guidance over the short schedule, then the final contact
-# correction (inference/sampler.py, beyond the paper). Tuned in session 16 on the 16
-# grasp_val views 0,6,...,90 only (docs/training.md "Session 16"; eval/guidance_study.py),
-# never on the test views: η 0.1 → 0.2 (a larger guidance step: interpenetration), the
-# contact projection off (the correction holds L_C; it saves a backward pass a gradient), 3
-# correction steps. Session-16 student on those views: CD 0.0174 → 0.0162, contact residual
-# 4.13 → 2.01 mm, interpenetration 0.69 → 0.61 cm³ (the session-14 defaults: η 0.1,
+# Inference defaults for a reflowed student (config/train_flow_reflow.yaml; issue 15): a few
+# Euler steps of one transformer call each (cfg_strength 0: the teacher's CFG is in the
+# student), physics guidance over the short schedule, then the final contact correction
+# (inference/sampler.py, beyond the paper). Tuned on the 16 grasp_val views 0,6,...,90 only
+# (docs/training.md, "the final contact correction"; eval/guidance_study.py), never on the
+# test views: η 0.1 → 0.2 (a larger guidance step: interpenetration), the contact projection
+# off (the correction holds L_C; it saves a backward pass a gradient), 3 correction steps.
+# The student of the CFG-2 teacher on those views: CD 0.0174 → 0.0162, contact residual
+# 4.13 → 2.01 mm, interpenetration 0.69 → 0.61 cm³ (the first student defaults: η 0.1,
 # projection on, no correction).
 # Cost (small preset, distilled guidance decoder, `physgen bench stage-a`'s observation):
 # 6 transformer calls 25.8 GFLOP + 3 fresh gradients and 3 corrections ~42 + hand encode

@@ -1,4 +1,4 @@
-# Session 6 (issue 14), stage 2 of the 10x run: finetuning on grasp scenes (I_o, masks, hand
+# Issue 14, stage 2 of the 10x run: finetuning on grasp scenes (I_o, masks, hand
 # latent, touch, lifted evidence, L_FM + λ_NI·L_NI + λ_C·L_C) from the lifted pretraining.
 #   1. latents: physgen train encode --config config/train_flow_finetune_lifted.yaml
 #   2. OMP_NUM_THREADS=1 nice -n 5 physgen train flow --config config/train_flow_finetune_lifted.yaml

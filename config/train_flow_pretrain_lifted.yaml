@@ -1,6 +1,7 @@
-# Session 6 (issue 14): flow pretraining with the lifted mask-evidence stream, from scratch, on
-# the 10x pretraining set (2400 train objects x 4 views, datasets/pretrain_train_s6; no object of
-# the test splits, catalog.PROTECTED_TEST_OBJECTS), in the latent space of the shipped VAE.
+# Issue 14, stage 1 of the 10x run: flow pretraining with the lifted mask-evidence stream, from
+# scratch, on the 10x pretraining set (2400 train objects x 4 views, datasets/pretrain_train_s6;
+# no object of the test splits, catalog.PROTECTED_TEST_OBJECTS), in the latent space of the
+# shipped VAE.
 #   1. latents (resumable):
 #        physgen train encode --config config/train_flow_pretrain_lifted.yaml
 #   2. train; the same command resumes from <out>/train_state.pt:

@@ -1,4 +1,4 @@
-# Issue 15 (session 14): a few-step, CFG-free student by reflow (train/reflow.py). The
+# Issue 15: a few-step, CFG-free student by reflow (train/reflow.py). The
 # shipped flow model is the teacher: its own sampler (25 Euler steps, CFG 5 in [0.5, 1], no
 # physics guidance) maps a noise ε to a sample; the student, started from the teacher, is
 # trained on the straight line between the two, so a few Euler steps of one transformer call
@@ -20,7 +20,7 @@ stage: finetune
 ablation: full
 precision: auto
 vae: physgen_ros/weights/stage_a/vae
-init_from: runs/teacher_flow  # the teacher, not the shipped student (scripts/teacher_flow.sh; session 16)
+init_from: runs/teacher_flow  # the teacher, not the shipped student (scripts/teacher_flow.sh)
 data:
   train: [datasets/grasp_train_s6]
   train_latents: [datasets/grasp_train_s6.latents]
@@ -38,7 +38,7 @@ optim:
   grad_clip: 1.0
   ema_decay: 0.999
 schedule:
-  steps: 1000         # session 15: ~3 passes over 1240 pairs (4 views x 310 objects), fits the session beside issue 14
+  steps: 1000         # ~3 passes over 1240 pairs (4 views x 310 objects): 42 min beside a trainer
   warmup: 100
   decay: cosine
   min_lr_ratio: 0.1
@@ -48,7 +48,7 @@ schedule:
 model:
   preset: small
   lifted: true
-  lifted_depth_prior: true  # as the shipped model since session 14 (widened if it is not)
+  lifted_depth_prior: true  # as the teacher (init_from is widened if it is not)
 loss:
   sigma_min: 1.0e-5
   p_uncond: 0.0        # the student is sampled with cfg_strength 0: no unconditional branch

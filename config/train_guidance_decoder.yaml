@@ -6,13 +6,13 @@
 #   (the same command resumes; SIGTERM saves the step in flight)
 # Then: physgen train ship ... --guidance-decoder runs/guidance_decoder/model, and the paired
 # evaluation of guidance.decoder: distilled against full (docs/STATUS.md) decides.
-out: runs/guidance_decoder_next   # session 13 on: the piece after the shipped one
+out: runs/guidance_decoder_next   # the next piece, after the shipped one
 seed: 0
 device: auto
 resume: true
 precision: auto
 teacher: physgen_ros/weights/stage_a/vae
-# session 12 shipped its 1079-step student; each session goes on from the shipped one
+# each piece goes on from the shipped student (runs/ does not always survive between sessions)
 init_from: physgen_ros/weights/stage_a/guidance_decoder
 latent_keys: [object_latent]
 noise_std: 0.5
@@ -21,17 +21,17 @@ data:
   train: [datasets/grasp_train_s6.latents]
   val: [datasets/grasp_val.latents]
   batch_size: 4        # a step at batch 8 costs ~250 GFLOP (teacher 131, student 120):
-                       # 20.7 s with a third of a core in session 8, ~5 s alone
+                       # 20.7 s with a third of a core, ~5 s alone
   workers: 1
   val_examples: 48
 optim:
-  lr: 3.0e-4          # a continuation (session 12 ended at lr 1.9e-4 of a 1e-3 cosine)
+  lr: 3.0e-4          # a continuation (the from-scratch piece stopped at lr 1.9e-4 of 1e-3)
   betas: [0.9, 0.999]
   weight_decay: 0.0
   grad_clip: 1.0
   ema_decay: 0.999
 schedule:
-  steps: 1000         # session 13: the next piece (1.7-1.9 s a step beside the trainer in bf16)
+  steps: 1000         # one piece (1.7-1.9 s a step beside the trainer in bf16)
   warmup: 100
   decay: cosine
   min_lr_ratio: 0.1

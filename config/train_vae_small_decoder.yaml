@@ -15,8 +15,8 @@ resume: true
 sdf_keys: [object_sdf, hand_sdf]
 precision: auto
 data:
-  # + 2000 more train-split objects, one view each (session 4): the joint stage saw ~460
-  # distinct object shapes.
+  # + 2000 more train-split objects, one view each (new instances, none of the test split's):
+  # the joint stage saw ~460 distinct object shapes.
   train: [datasets/pretrain_train, datasets/pretrain_train_more, datasets/grasp_train]
   val: [datasets/pretrain_test, datasets/grasp_test]
   batch_size: 4

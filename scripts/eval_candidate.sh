@@ -1,9 +1,9 @@
 #!/usr/bin/env bash
 # End of a session's run (issue 14; docs/STATUS.md): the candidate against the teacher.
-# Since session 16 the shipped flow model is the reflow student; a finetuning candidate is a
+# The shipped flow model is the reflow student; a finetuning candidate is a
 # new *teacher* (CFG 2, 25 steps), so it is compared with the teacher it started from
 # (runs/teacher_flow, scripts/teacher_flow.sh; its Stage A folder runs/stage_a_teacher), and
-# shipping it means a new student (docs/training.md "Session 16").
+# shipping it means a new student (docs/training.md, "a student of the CFG-2 teacher").
 # usage: scripts/eval_candidate.sh [FLOW_RUN]   (default runs/flow_finetune_lifted_warm)
 #   1. stops the trainer (SIGTERM: it saves the step in flight and exports its EMA weights);
 #   2. assembles the candidate Stage A folder runs/stage_a_candidate (the shipped VAE and
@@ -14,8 +14,8 @@
 #   5. the paired tables: candidate against shipped, and each against the baseline.
 # Everything lands in runs/; the decision to ship is made by hand from runs/candidate.md.
 # SHIPPED_OURS: the run whose `ours` records are the shipped model's under the shipped
-# inference defaults, when only those were rerun (session 9: the guidance re-tune,
-# runs/guidance9/eval_ni30_early); default runs/eval_shipped.
+# inference defaults, when only those were rerun (e.g. the guidance re-tune on the lifted
+# model, runs/guidance9/eval_ni30_early); default runs/eval_shipped.
 set -u
 cd "$(dirname "$0")/.."; source .venv/bin/activate
 RUN=${1:-runs/flow_finetune_lifted_warm}
@@ -34,7 +34,7 @@ fi
 log "trainer stopped: $(tail -n 1 "$RUN/log.jsonl" | cut -c1-200)"
 rm -rf runs/stage_a_candidate
 # the shipped distilled guidance decoder goes along (GUIDE: another one), so an inference
-# default of guidance.decoder: distilled (session 13) finds it
+# default of guidance.decoder: distilled finds it
 GUIDE=${GUIDE:-$SHIPPED/guidance_decoder}
 physgen train ship --vae $SHIPPED/vae --flow "$RUN/model" --out runs/stage_a_candidate \
   --inference config/stage_a_inference.yaml ${GUIDE:+--guidance-decoder "$GUIDE"} \

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Session 6 data queue (issue 14); resumable: complete shards are skipped on a rerun.
+# Issue 14's 10x data queue; resumable: complete shards are skipped on a rerun.
 # usage: nice -n 5 scripts/gen_10x_data.sh A &  nice -n 8 scripts/gen_10x_data.sh B &   (one process per core)
 #   A: the seed-1 validation sets, pretraining shards k%2==0, grasp shards k%2==0
 #   B: pretraining shards k%2==1, grasp shards k%2==1

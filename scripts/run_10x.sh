@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Issue 14's whole 10x run, as one resumable command (session 7). At every session start:
+# Issue 14's whole 10x run, as one resumable command. At every session start:
 #   nohup scripts/run_10x.sh > runs/run_10x.log 2>&1 &
 # Every stage skips what is done, so rerunning it after a kill continues where it stopped:
 # 1. the data on one core (gen_10x_data.sh seq, nice 8): the pretraining set, grasp_val, the

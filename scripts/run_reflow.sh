@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Issue 15's few-step student as one resumable command (session 14; train/reflow.py):
+# Issue 15's few-step student as one resumable command (train/reflow.py):
 #   [PARTS=2] nohup scripts/run_reflow.sh > runs/run_reflow.log 2>&1 &
 # 1. the latents of the finetuning set (skips what exists), 2. the shipped flow model's
 # (noise, sample) pairs for VIEWS views of each grasp_train_s6 object (resumable, ~3 s a pair
@@ -14,9 +14,10 @@ export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1}
 CFG=config/train_flow_reflow.yaml
 VIEWS=${VIEWS:-8}
 log() { echo "[run_reflow $(date +%H:%M:%S)] $*"; }
-scripts/teacher_flow.sh || { log "no teacher flow model"; exit 1; }  # runs/teacher_flow (session 16)
+scripts/teacher_flow.sh || { log "no teacher flow model"; exit 1; }  # runs/teacher_flow
 physgen train encode --config $CFG >> runs/encode_reflow.log 2>&1 || { log "encode failed"; exit 1; }
-# PARTS=n: n pair processes (one a core, session 16), source shards split by number mod n
+# PARTS=n: n pair processes (one a core; the pairs are the longest wait), source shards split
+# by number mod n
 PARTS=${PARTS:-1}
 log "pairs: $VIEWS views an object, $PARTS processes"
 pids=()

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# Issue 14 in session-sized pieces (session 8). Generated data and runs do not always survive
-# from one session to the next (sessions 1-5 and 7 lost theirs), so a run that needs eight
+# Issue 14 in session-sized pieces. Generated data and runs do not always survive from one
+# session to the next (six of the first seven sessions lost theirs), so a run that needs eight
 # sessions of accumulated state never finishes. Each session instead:
 #   1. makes part of the same deterministic grasp set (grasp_train_s6: 600 objects, here in
 #      eighths of 75 objects, `--shard i/8`; whatever shards are still on disk are reused),
@@ -72,15 +72,15 @@ while :; do
   restarting=0
   while kill -0 $TRAIN 2>/dev/null; do
     sleep 60
-    # keep the latents current while the trainer runs (session 9: a restart that had to
-    # encode 62 shards first left the trainer idle ~15 min), so a restart only waits for
+    # keep the latents current while the trainer runs (a restart that had to encode 62
+    # shards first once left the trainer idle ~15 min), so a restart only waits for
     # the last few; the trainer reads only what it indexed at its start
     if [ $restarting = 0 ] && [ $(( $(objects) - $(latents) )) -ge 10 ]; then
       physgen train encode --config $CFG >> runs/encode_warm.log 2>&1 || log "encode failed"
     fi
     # restart on RESTART_EVERY more objects, or once the generators are done and made
-    # anything the trainer has not seen (session 11: the last 15 of a shard would otherwise
-    # wait for the next session)
+    # anything the trainer has not seen (otherwise a shard's last objects, 15 once, wait for
+    # the next session)
     gens_alive=0; for p in "${GENS[@]}"; do kill -0 "$p" 2>/dev/null && gens_alive=1; done
     if [ $restarting = 0 ] && { [ "$(objects)" -ge $((seen + RESTART_EVERY)) ] ||
         { [ $gens_alive = 0 ] && [ "$(objects)" -gt "$seen" ]; }; }; then

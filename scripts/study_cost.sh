@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# Issue 15's quality study, as one resumable command (prepared in session 8; session 11:
-# reuses an existing reference run, runs the variants cheapest first, and can be split):
+# Issue 15's quality study, as one resumable command (it reuses an existing reference run,
+# runs the variants cheapest first, and can be split):
 #   nohup scripts/study_cost.sh > runs/study_cost.log 2>&1 &
 #   REFERENCE=runs/eval_shipped VARIANTS="heun6_distilled_i1 heun8_distilled_i2" scripts/study_cost.sh
 #   FLOW=runs/flow_reflow/model VARIANTS=reflow6_distilled_i2 ... (a student: FLOW is the flow
@@ -14,7 +14,8 @@
 #    and pairs it with the reference (the shipped settings) by `physgen compare`. REFERENCE:
 #    an existing evaluation of the shipped Stage A folder on those views with its own
 #    settings (its `ours` rows; e.g. the full preset's run of the shipped model: the
-#    evaluation is deterministic, session 10), instead of running `reference` again;
+#    evaluation is deterministic: a rerun matched to the last digit), instead of running
+#    `reference` again;
 # 4. `physgen bench stage-a` on each (GFLOP per run, peak-normalised) into runs/study_cost/.
 # Read runs/study_cost/summary.md: a variant passes when CD and Voxel-IoU are not worse
 # beyond the per-view noise (no "*" against it) at ≤ 100 GFLOP. Two processes with disjoint
@@ -27,14 +28,14 @@ OUT=runs/study_cost
 mkdir -p $OUT
 log() { echo "[study_cost $(date +%H:%M:%S)] $*"; }
 
-# DISTILL=0 skips it (session 13: the variants then use GUIDE, e.g. the shipped decoder)
+# DISTILL=0 skips it (the variants then use GUIDE, e.g. the shipped decoder)
 if [ "${DISTILL:-1}" != 0 ]; then
   physgen train distill --config config/train_guidance_decoder.yaml >> $OUT/distill.log 2>&1 || {
     log "distillation stopped (exit $?): see $OUT/distill.log"; exit 1; }
 fi
 
 # name: sampler fields (JSON) replacing config/stage_a_inference.yaml's. The guidance starts
-# at the same fraction of the schedule as the defaults' (start 6 of 25 since session 9).
+# at the same fraction of the schedule as the defaults' (start 6 of 25).
 # heun6_distilled_i2 (3 fresh gradients) is the one the ≤ 100 GFLOP budget allows (STATUS)
 declare -A PATCH=(
   [reference]='{}'   # the shipped defaults, whatever they are
@@ -43,11 +44,11 @@ declare -A PATCH=(
   [heun8_distilled_i2]='{"steps": 8, "solver": "heun", "guidance": {"decoder": "distilled", "start_step": 2, "interval": 2}}'
   [heun6_distilled_i1]='{"steps": 6, "solver": "heun", "guidance": {"decoder": "distilled", "start_step": 1, "interval": 1}}'
   [heun6_distilled_i2]='{"steps": 6, "solver": "heun", "guidance": {"decoder": "distilled", "start_step": 1, "interval": 2}}'
-  # session 13: to tell the solver's share of heun6_distilled_i2's loss from the student's
-  # (decoder named: since session 13 the shipped defaults say distilled)
+  # to tell the solver's share of heun6_distilled_i2's loss from the student's
+  # (decoder named: the shipped defaults say distilled)
   [heun6_full_i2]='{"steps": 6, "solver": "heun", "guidance": {"decoder": "full", "start_step": 1, "interval": 2}}'
   [heun10_distilled_i2]='{"steps": 10, "solver": "heun", "guidance": {"decoder": "distilled", "start_step": 2, "interval": 2}}'
-  # session 14: a reflowed student (FLOW=runs/flow_reflow/model; config/train_flow_reflow.yaml):
+  # a reflowed student (FLOW=runs/flow_reflow/model; config/train_flow_reflow.yaml):
   # one transformer call a step (no CFG), config/stage_a_inference_reflow.yaml's schedule
   [reflow6_distilled_i2]='{"steps": 6, "cfg_strength": 0.0, "guidance": {"decoder": "distilled", "start_step": 1, "interval": 2}}'
   [reflow8_distilled_i3]='{"steps": 8, "cfg_strength": 0.0, "guidance": {"decoder": "distilled", "start_step": 1, "interval": 3}}'

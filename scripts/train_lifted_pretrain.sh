@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Session 6: the lifted pretraining run (issue 14). Resumable: rerun the same command.
+# The lifted pretraining run of issue 14's 10x plan. Resumable: rerun the same command.
 # 1. encodes the latents of every pretraining shard that exists (resumable);
 # 2. while the data generators are paused (SIGSTOP; the dataset must not grow between the last
 #    encode and the trainer indexing it), encodes the last new shards and starts the trainer,

@@ -111,8 +111,8 @@ def flop_counter():
 
     torch registers FLOP formulas for the CUDA attention kernels only: on the CPU,
     ``scaled_dot_product_attention`` runs ``_scaled_dot_product_flash_attention_for_cpu``,
-    which the stock counter skips (0 FLOP: session 13 found every ``gflop_per_run`` before
-    it left out the transformer's attention products, Q·Kᵀ and A·V). Its forward and backward
+    which the stock counter skips (0 FLOP: every ``gflop_per_run`` measured before this
+    counter left out the transformer's attention products, Q·Kᵀ and A·V). Its forward and backward
     get the stock SDPA formulas here (4·B·H·Lq·Lk·D forward, 2.5× that backward).
     """
     from torch.utils.flop_counter import (

@@ -14,9 +14,9 @@ realistic rates — camera group 15 Hz, joint_states and tactile 100 Hz — and 
 - ``offline_ms_median``: the same reconstruction (same sample, model and sampler settings)
   called directly in this process, without ROS, before the node starts and after it stops,
   and ``trigger_over_offline``: the node's trigger → Marker median over it. Issue 15's target
-  (≤ 1.3) compares the two; measured in one run they share the machine's moment (session 15
-  saw the same machine's K = 1 time drift 2.4-3.6 s within minutes, so a ratio to another
-  run's figure is noise).
+  (≤ 1.3) compares the two; measured in one run they share the machine's moment (the same
+  machine's K = 1 time drifted 2.4-3.6 s within minutes, so a ratio to another run's figure
+  is noise).
 
 The model is the given checkpoint, else the shipped one; without a shipped checkpoint the
 node runs tiny untrained models (written to a temporary checkpoint) and ``model`` says so:
@@ -266,8 +266,8 @@ def bench_node(
             if probe is not None:
                 probe.close()
             exit_code = _stop(proc)
-            # what the node printed, kept only when it did not shut down cleanly (CI saw an
-            # exit code 1 once in session 12 with nothing to say why)
+            # what the node printed, kept only when it did not shut down cleanly (CI once saw
+            # an exit code 1 with nothing to say why)
             node_log_tail = "" if exit_code == 0 else _tail(log_path, 4000)
         offline += time_calls(call, repeats, warmup=0).tolist()
         del call

@@ -11,7 +11,7 @@ Split (the paper tests on YCB objects never seen in training; :class:`SplitConfi
 - **held-out instances** — a fixed fraction of the instances of every other family.
 
 Which instances are held out depends on how many are drawn per family (a permutation of
-``range(n)``), and datasets of different sizes draw different ``n``: until session 6 a
+``range(n)``), and datasets of different sizes draw different ``n``: without the rule below a
 60-object training set held 7 of the 8 unseen-instance objects of the 24-object test set.
 So the training split also leaves out every instance that a test split of up to
 ``PROTECTED_TEST_OBJECTS`` objects (:func:`procedural_objects`) can hold, whatever its
@@ -251,7 +251,7 @@ def rebuild_object(meta: dict, mesh_folder: str | Path | None = None) -> ObjectI
         A mesh file is missing (the message names it and the sha256 it must have).
     ValueError
         A mesh file changed since the dataset was made, or the sample records too little to
-        rebuild its object (made before session 6: regenerate the dataset).
+        rebuild its object (no mesh file and sha256 recorded: regenerate the dataset).
     """
     family = meta.get("family")
     if family != "mesh_folder":

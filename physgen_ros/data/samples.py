@@ -84,8 +84,8 @@ def _in_view(intr: Intrinsics, points: np.ndarray) -> bool:
 
 def _degenerate(box: tuple[float, float, float, float]) -> bool:
     """A footprint under a canvas pixel on a side: a flat object (a utensil) seen edge-on,
-    which no canvas can show; such a view is redrawn (session 6: it stopped a 2400-object
-    pretraining set at its 597th object)."""
+    which no canvas can show. Such a view is redrawn: one stopped a 2400-object pretraining
+    set at its 597th object."""
     return box[2] - box[0] < 1.0 or box[3] - box[1] < 1.0
 
 

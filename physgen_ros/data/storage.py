@@ -81,7 +81,7 @@ def shard_is_complete(root: str | Path, shard: int) -> bool:
     return npz.is_file() and meta.is_file()
 
 
-# Deflate level of the shards. Session 7, one 48-sample compact grasp shard: level 6 (zlib's
+# Deflate level of the shards. Measured on one 48-sample compact grasp shard: level 6 (zlib's
 # default, used before) 5.8 s and 19.3 MB, level 1 1.95 s and 22.3 MB, i.e. ~10 % of a grasp
 # object's generation time for 15 % more disk. Readers do not care; equal arrays still give
 # equal bytes.

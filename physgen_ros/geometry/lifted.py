@@ -19,16 +19,16 @@ what is behind it, and nothing suggests the object is there). Pixels are read at
 centre's projection, rounded to the nearest pixel (the same lookup as the geometric
 baseline's cone, which is channels ``visible | hidden`` of this volume).
 
-An optional fifth channel (session 14, issue 14), given a depth anchor (the contacts, else
-the fingertips, camera frame):
+An optional fifth channel, given a depth anchor (the contacts, else the fingertips, camera
+frame):
 
 - ``depth_prior`` — the voxel lies within half the object's image width (back-projected at
   the anchor's mean depth) of that depth: the geometric baseline's "as deep as it is wide"
   prior for the unseen back. Nothing else in the conditioning bounds how far a mostly hidden
-  object runs behind the hand (session 10 measured the model's B5 objects 3-10 cm too deep);
+  object runs behind the hand (the four-channel model's B5 objects ran 3-10 cm too deep);
   as a channel the model learns how far to trust the prior, where the baseline applies it
   as a hard cut. Without an anchor the volume is the four mask channels (models trained
-  before session 14).
+  without it, ``model.lifted_depth_prior: false``).
 
 One function serves the geometric baseline, the data engine and training (from a sample's
 stored masks, intrinsics and placement), and the live node and replay (through

@@ -36,8 +36,8 @@ x̂0 = (1 − σ_min) x_k − s(t_k) v. Choices where the paper is vague (stated
   E reads (``models/region_decode.py``): the same E and ∇E to float rounding, the decoder's
   16³ trunk in full and its local head on the box (~20 % fewer FLOPs per gradient with the
   shipped VAE); False is the paper's full 64³ decode. Two exact savings in the transformer
-  (session 13): the condition's cross-attention K/V projections are computed once
-  (``FlowTransformer.with_kv_cache``), and CFG's null rows skip their cross-attentions (a
+  (the SDF stays bit-identical): the condition's cross-attention K/V projections are computed
+  once (``FlowTransformer.with_kv_cache``), and CFG's null rows skip their cross-attentions (a
   null context's output is a constant; ``models/flow.py``).
 - Precision: ``precision = "auto"`` (default) runs the transformer and the decoder under
   bfloat16 autocast only where this machine does bf16 faster (``models/precision.py``: ~3×
@@ -54,7 +54,7 @@ x̂0 = (1 − σ_min) x_k − s(t_k) v. Choices where the paper is vague (stated
   two-point distribution (test_sampler.py) Heun 8 / 13 beats Euler 15 / 25 at equal calls,
   but Heun 4 loses to Euler 8: its last step, a plain Euler step to t = 0 (the velocity at
   t = 0 is stiff), spans [0.5, 0] on the warped 4-step grid. Unchanged default: Euler.
-- Final contact correction (beyond the paper, session 16, issue 15): a few-step sampler
+- Final contact correction (beyond the paper, for the reflow student): a few-step sampler
   gets few fresh guidance gradients, and its surface ends ~1 voxel off the touched points
   (contact residual 5.2 mm for the 6-step student on grasp_val, 2.8 for 25 steps). With
   ``final_contact_steps`` = n > 0, n Polyak steps on the final latent x (= x̂0 at t = 0)

@@ -1,6 +1,6 @@
 """3D convolutions that stay on oneDNN for one float32 sample on the CPU.
 
-Why (measured in session 17, torch 2.13 CPU, AMD EPYC, 2 threads): PyTorch sends a float32
+Why (measured with torch 2.13 on the CPU, AMD EPYC, 2 threads): PyTorch sends a float32
 CPU conv3d to oneDNN only when the batch is > 1, the kernel is > 3, groups > 1 or
 N·C·D·H > 20480 (``ConvParams::use_mkldnn``: "for some case, native is faster"). Every conv
 of a K = 1 reconstruction (batch 1, 3³ kernels, at most 64 channels of 16³ or 16 of 24×32²)

@@ -28,8 +28,9 @@ class FlowConfig:
     lifted: bool = False  # the lifted mask-evidence stream (models.flow); off = paper
     lifted_channels: int = 16
     lifted_resolution: int = 64
-    # session 14 (issue 14): a fifth lifted channel, the baseline's depth prior
-    # (geometry.lifted.depth_prior_band); False: the four mask channels of sessions 8-13
+    # a fifth lifted channel, the baseline's depth prior (geometry.lifted.depth_prior_band):
+    # nothing else bounds a hidden object's back; False: the four mask channels (the lifted
+    # models made before it)
     lifted_depth_prior: bool = False
     image: ImageEncoderConfig = field(default_factory=ImageEncoderConfig)
     hand: HandTouchConfig = field(default_factory=HandTouchConfig)

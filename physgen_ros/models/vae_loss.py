@@ -99,7 +99,7 @@ def truncated_l1(pred: torch.Tensor, target: torch.Tensor, delta: float) -> torc
 #: Without it the cosine's derivative grows as 1/‖∇Ŝ‖ where the prediction is flat: from
 #: random weights under the truncated objective the prediction is flat (clamped at ±δ) almost
 #: everywhere, the gradient norm reached 3–4·10⁴ and, clipped to 1, the normal term stayed
-#: at 1.0 for 100 steps (session 4); with the floor the norm is ~1 and it falls (0.86 at
+#: at 1.0 for 100 steps; with the floor the norm is ~1 and it falls (0.86 at
 #: step 100). Only flat predictions see it: for ‖∇Ŝ‖ ≥ 0.1 this is the plain cosine.
 NORMAL_GRAD_FLOOR = 0.1
 

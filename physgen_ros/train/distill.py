@@ -95,8 +95,8 @@ class DistillConfig:
     teacher_sha256: str | None = None
     # a guidance decoder (an ``sdf_decoder`` folder, e.g. a Stage A folder's guidance_decoder/)
     # whose weights start the student; a run in out/ still resumes from its own state. Why:
-    # runs/ does not survive between sessions here (sessions 9-11 lost this run at 1217, ~580
-    # and ~760 steps), so each session's piece is shipped and the next one starts from it
+    # runs/ does not survive between sessions here (this run was lost three times, at 1217,
+    # ~580 and ~760 steps), so each session's piece is shipped and the next one starts from it
     init_from: str | None = None
     latent_keys: tuple[str, ...] = ("object_latent",)
     noise_std: float = 0.5

@@ -103,9 +103,9 @@ def vae_fingerprint(vae_checkpoint: str | Path) -> dict[str, Any]:
 def same_encoder(recorded: dict[str, Any], vae: dict[str, Any]) -> bool:
     """Whether latents recorded with fingerprint ``recorded`` fit the VAE ``vae``.
 
-    Compares the encoders' digests. A record written before the digest existed (session 3
-    and earlier) is matched by its full weights sha256, or, when the checkpoint it names
-    still holds those weights, by that checkpoint's encoder digest.
+    Compares the encoders' digests. A record written before the digest existed is matched by
+    its full weights sha256, or, when the checkpoint it names still holds those weights, by
+    that checkpoint's encoder digest.
     """
     if recorded.get("sha256") == vae["sha256"]:
         return True

@@ -2,7 +2,7 @@
 
 Why (beyond the paper). A guided reconstruction costs ~277 GFLOP with the shipped settings;
 the transformer is 153 of them (25 Euler steps, CFG doubling 19 of the calls), and every
-shorter schedule of the same model lost the contacts (session 13's cost study). Rectified
+shorter schedule of the same model lost the contacts (issue 15's cost study). Rectified
 flow's *reflow* (Liu et al. 2023, "Flow straight and fast") retrains the velocity field on
 straight lines between the noise ε and the sample the current sampler makes from it: the
 student's paths are then nearly straight, so a few Euler steps follow them, and since the
@@ -149,9 +149,9 @@ def make_pairs(
 
     ``teacher``: :func:`teacher_fingerprint` of ``flow``'s checkpoint; ``vae_id``: the VAE the
     latents belong to. ``part`` = (i, n): only the source shards whose number is i mod n, so n
-    processes (one a core) share a folder without making a shard twice (session 16: the pairs
-    were the longest wait of issue 15). Returns ``{"out", "pairs", "made_shards",
-    "skipped_shards"}`` of this part.
+    processes (one a core) share a folder without making a shard twice (the pairs were the
+    longest wait of issue 15: two parts made 1240 in 40 min). Returns ``{"out", "pairs",
+    "made_shards", "skipped_shards"}`` of this part.
     """
     i_part, n_part = part
     if not (n_part >= 1 and 0 <= i_part < n_part):

@@ -99,10 +99,10 @@ class VAETrainConfig:
     # ``all``, or ``decoder``: the encoder is frozen and the decoder learns to decode the
     # posterior *mean*, the latent the flow model is trained on and generates. The latent
     # space (and so every latent folder and flow model made with ``init_from``) is unchanged;
-    # the same stage as Stable Diffusion's fine-tuned "ft-MSE" decoder. Added in session 4
-    # after finding that the jointly trained `small` VAE kept posterior σ ≈ 0.95 against
-    # latent means of std 0.1–0.6: its decoder learnt to expect that noise and decoded the
-    # noiseless mean 0.3 voxel fat (docs/training.md, "Decoder stage").
+    # the same stage as Stable Diffusion's fine-tuned "ft-MSE" decoder. Added after finding
+    # that the jointly trained `small` VAE kept posterior σ ≈ 0.95 against latent means of
+    # std 0.1–0.6: its decoder learnt to expect that noise and decoded the noiseless mean
+    # 0.3 voxel fat (docs/training.md, "Decoder stage").
     train_parts: str = "all"
     # Decoder stage only: decode z = μ + s·σ·ε (s = this scale, σ the frozen posterior's)
     # instead of the mean μ, so the decoder stays forgiving of latents off the posterior means

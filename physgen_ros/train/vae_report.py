@@ -21,7 +21,7 @@ Choices, written down:
 - each set also gets :func:`posterior_diagnostics` (posterior σ and latent-mean std per
   channel, and the decoded SDF's signed error near the surface);
 - Pointing it at a *training* folder gives the generalisation gap (train vs held-out IoU),
-  which is how session 3 found that more steps alone do not reach the target.
+  which showed that more steps alone do not reach the target.
 """
 
 from __future__ import annotations
@@ -114,8 +114,8 @@ def posterior_diagnostics(
     means; and the signed SDF error of the posterior-mean reconstruction in the band
     |S| < 2h, in voxels (negative: decoded too fat). Float32.
 
-    These are the numbers that showed session 4 what held the `small` VAE back: σ ≈ 0.95
-    against means of std 0.1–0.6, and a −0.32 voxel bias.
+    These are the numbers that showed what held the `small` VAE back: σ ≈ 0.95 against
+    means of std 0.1–0.6, and a −0.32 voxel bias.
     """
     return _diagnostics(_reconstruct(vae, _batches(dataset, indices, batch_size), "fp32"))
 

@@ -97,7 +97,7 @@ def test_pretrain_samples(pretrain_dir):
         assert inside.any() and not inside[:2].any() and not inside[:, :, -2:].any()
 
 
-def test_sample_bag_carries_the_six_topics(grasp_dir, tmp_path):
+def test_sample_bag_carries_the_node_topics(grasp_dir, tmp_path):
     arrays, meta = ShardedDataset(grasp_dir)[0]
     desc = HandDescription.load("icub_left_hand_mk3")
     out = sample_to_bag(
@@ -127,7 +127,7 @@ def test_sample_bag_carries_the_six_topics(grasp_dir, tmp_path):
         decoded = list(
             make_reader(fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages()
         )
-    assert len(decoded) == 6 * 3
+    assert len(decoded) == len(TOPICS) * 3
     with pytest.raises(ValueError, match="exists"):
         sample_to_bag(arrays, meta, out, load_sensor_file(), desc.root_link)
 

@@ -158,3 +158,27 @@ def test_fusion_refuses_a_posed_reference_and_no_frames():
     moved[0, 3] = 0.1
     with pytest.raises(ValueError, match="reference"):
         fused_lifted_evidence([FrameEvidence(obj, None, INTR, moved)], placement)
+
+
+def test_the_space_between_the_camera_and_the_fingers_it_sees_is_free():
+    from physgen_ros.geometry.fused import in_front_of_hand
+
+    placement = GridPlacement(np.array([0.0, 0.0, 0.4]), 0.08, np.eye(3), 16)
+    hand = np.zeros((120, 160), bool)
+    hand[:, :80] = True  # the hand covers the left half of the image, 0.4 m away
+    obj = np.zeros_like(hand)
+    obj[50:70, 70:90] = True  # the object in front of it at the centre
+    depth = np.where(hand, 0.4, 0.0)
+    free = in_front_of_hand([FrameEvidence(obj, hand, INTR, hand_depth=depth)], placement)
+    pts = placement.metric_points()
+    uv = INTR.project(pts.reshape(-1, 3)).reshape(*pts.shape[:3], 2)
+    on_hand = (np.round(uv[..., 0]) < 80) & ~((np.round(uv[..., 1]) >= 50)
+                                              & (np.round(uv[..., 1]) < 70)
+                                              & (np.round(uv[..., 0]) >= 70))
+    nearer = pts[..., 2] < 0.4 - placement.voxel_size
+    np.testing.assert_array_equal(free, on_hand & nearer)
+    assert free.sum() > 100
+    # no depth image, or no hand mask: no evidence
+    assert not in_front_of_hand([FrameEvidence(obj, hand, INTR)], placement).any()
+    assert not in_front_of_hand([FrameEvidence(obj, None, INTR, hand_depth=depth)],
+                                placement).any()
