@@ -262,7 +262,7 @@ def rebuild_object(meta: dict, mesh_folder: str | Path | None = None) -> ObjectI
     if "file" not in meta or "sha256" not in meta:
         raise ValueError(
             f"object {meta.get('instance_id')!r}: the dataset records no mesh file and sha256 "
-            "(made before session 6); regenerate it with physgen data generate --mesh-folder"
+            "(an older dataset); regenerate it with physgen data generate --mesh-folder"
         )
     folder = Path(mesh_folder) if mesh_folder is not None else Path(meta["folder"])
     path = folder / meta["file"]

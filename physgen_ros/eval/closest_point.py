@@ -18,7 +18,7 @@ a baseline's points lie far off the thin shape), most of an evaluation. Same ans
 Closest points on a triangle: Ericson, *Real-Time Collision Detection*, §5.1.5. They agree
 with libigl's to rounding (tests); at a tie (a point closest to a shared edge or vertex) the
 face named may differ, the point does not. ICP through this module gives libigl's result to
-~1e-13° (test), 2–4× faster (docs/STATUS.md, session 7).
+~1e-13° (test), 2–4× faster (measured on the grasp_test objects).
 """
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ from physgen_ros.geometry.sdf import check_mesh, check_points
 LEAF_SIZE = 4
 # MovingClosestPoints: μ as a fraction of the mesh's longest box side, and the most faces a
 # point keeps (more: it is searched in the tree every call). Speed only; measured on ICP of
-# baseline predictions onto the grasp_test objects (docs/STATUS.md, session 7).
+# baseline predictions onto the grasp_test objects (measured when it was written).
 MOVING_MARGIN = 0.002
 MOVING_KEEP = 128
 

@@ -81,7 +81,7 @@ class InputPoller:
 
     Not an executor timer: each executor wake costs about 1 ms of Python (the wait set rebuilt,
     the timer's task), measured as 1 % of a core per 10 Hz of polling (``physgen bench node``,
-    idle CPU 3.4-3.6 % at 10 Hz against 4.2-4.6 % at 20 Hz, session 17); this thread's wake is
+    idle CPU 3.4-3.6 % at 10 Hz against 4.2-4.6 % at 20 Hz); this thread's wake is
     an ``Event.wait`` timing out. ``poll`` must not raise (:func:`take_queued` hands errors to
     its ``fail``); if it does, the exception is given to ``on_error`` and polling goes on.
     """

@@ -1,6 +1,6 @@
 """A job queue served by whichever thread calls :meth:`MainThreadJobs.serve` (ROS-free).
 
-Why one thread runs all of the node's torch work (measured in session 17, shipped model, 2
+Why one thread runs all of the node's torch work (measured on the shipped model, 2
 cores, torch 2.13 CPU): torch's intra-op parallelism is libgomp, and libgomp keeps one thread
 pool per thread that ever ran a parallel region. Once the process has more pool threads than
 CPUs (two threads that ran torch ops, each with a pool of two), libgomp stops spinning at its
@@ -10,7 +10,7 @@ same reconstruction took 1.2 s in a process where only the main thread had run t
 1.8-2.1 s while a second, idle thread that had run one matmul was alive; during it the CPUs
 sat 35 % idle instead of 1 %. The node hit exactly this: its ``/diagnostics`` timer resolved
 ``precision: auto`` on the executor thread (a matmul/conv probe), and every request after
-that sampled 1.6-2.2× slower than offline (sessions 13-16 chased it as a "node overhead").
+that sampled 1.6-2.2× slower than offline (long taken for a "node overhead").
 
 So every torch call of the node goes to one thread: reconstructions through :meth:`submit`,
 the configure step's model load and precision probe through :meth:`call` (inline on the

@@ -81,7 +81,7 @@ class FlowModelSpec:
     mlp_ratio: float | None = None
     lifted: bool | None = None  # the lifted mask-evidence stream (beyond the paper)
     lifted_channels: int | None = None
-    lifted_depth_prior: bool | None = None  # the lifted depth-prior channel (session 14)
+    lifted_depth_prior: bool | None = None  # the lifted depth-prior channel
     image: ImageStreamSpec = field(default_factory=ImageStreamSpec)
     hand: HandStreamSpec = field(default_factory=HandStreamSpec)
 
