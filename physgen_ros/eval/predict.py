@@ -23,6 +23,7 @@ from physgen_ros.geometry.grid import GridPlacement
 from physgen_ros.geometry.render import SceneItem, render
 from physgen_ros.geometry.sdf import sdf_to_mesh
 from physgen_ros.inference.diagnostics import interpenetration_volume_cm3, mean_contact_residual_mm
+from physgen_ros.inference.frame_alignment import align_hand
 
 
 @dataclass(frozen=True, eq=False)
@@ -59,11 +60,12 @@ def _clean_pose(meta: dict) -> np.ndarray:
 
 def predict_baseline(
     obs: Any, arrays: dict, meta: dict, hands: HandCache, frames: Sequence[Any] = (),
-    depth_prior: str = "reference",
+    depth_prior: str = "reference", align_m: float = 0.015,
 ) -> Prediction:
     """The baseline on ``obs`` (clean or noisy); the grid placement is the sample's own.
     ``frames``: other observations of the grasp (the multi-view carve), placed through their
-    ``camera_T_root`` as the method believes it."""
+    ``camera_T_root`` as the method believes it, corrected against each frame's hand mask
+    within ``align_m`` as the model's frames are (``inference.frame_alignment``; 0: not)."""
     t0 = time.perf_counter()
     hand = hands.get(meta.get("hand", "icub_left_hand_mk3"))
     import torch
@@ -89,9 +91,18 @@ def predict_baseline(
         mesh = hand.posed_mesh(hand.joint_vector(dict(joints)), pose)
         return render(intrinsics, [SceneItem(mesh, np.eye(4), "hand")]).depth
 
+    def aligned(o: Any) -> np.ndarray:
+        """The frame's pose corrected against its hand mask, as the model's frames are."""
+        pose = np.asarray(o.camera_T_root, dtype=np.float64)
+        if align_m <= 0 or o.hand_mask is None:
+            return pose
+        mesh = hand.posed_mesh(hand.joint_vector(dict(o.joint_positions)), pose)
+        return align_hand(mesh, o.hand_mask, o.object_mask, o.intrinsics, align_m).corrected(pose)
+
+    ref_aligned = aligned(obs) if frames else camera_T_root
     evidence = [
         FrameEvidence(f.object_mask, f.hand_mask, f.intrinsics,
-                      relative_pose(camera_T_root, f.camera_T_root), f.contact_points,
+                      relative_pose(ref_aligned, aligned(f)), f.contact_points,
                       depth(np.asarray(f.camera_T_root, float), f.joint_positions, f.intrinsics))
         for f in frames
     ]

@@ -43,12 +43,16 @@ class FusionConfig:
     # trained on one view's evidence and does not obey another view's free space by itself.
     # One frame is never carved (the single-view path).
     carve_margin_voxels: float | None = 1.0
+    # each fused frame's camera_T_root (the reference's too) corrected across the line of
+    # sight against its hand mask before the frames are related (inference.frame_alignment):
+    # a centimetre of hand-eye error carves the object wrongly; 0: no correction
+    align_max_shift_m: float = 0.015
 
     def __post_init__(self) -> None:
         if self.max_frames < 1:
             raise ValueError(f"max_frames must be ≥ 1, got {self.max_frames}")
         if min(self.max_frame_age, self.min_view_angle_deg, self.joint_tolerance,
-               self.contact_tolerance) < 0:
+               self.contact_tolerance, self.align_max_shift_m) < 0:
             raise ValueError("fusion ages, angles and tolerances must be ≥ 0")
         m = self.carve_margin_voxels
         if m is not None and m < 0:

@@ -36,6 +36,7 @@ from physgen_ros.geometry.fused import (
     fused_contacts,
     fused_lifted_evidence,
     in_front_of_hand,
+    relative_pose,
 )
 from physgen_ros.geometry.grid import DEFAULT_PADDING_VOXELS
 from physgen_ros.geometry.lifted import depth_anchor
@@ -44,6 +45,7 @@ from physgen_ros.geometry.sdf import sdf_to_mesh
 from physgen_ros.hand.model import HandModel
 from physgen_ros.inference.conditioning import build_conditioning
 from physgen_ros.inference.diagnostics import interpenetration_volume_cm3, mean_contact_residual_mm
+from physgen_ros.inference.frame_alignment import align_hand
 from physgen_ros.inference.frames import Observation, PosedFrame, frame_report, pose_frame
 from physgen_ros.inference.grasp_frames import FusionConfig, select_grasp_frames
 from physgen_ros.inference.hand_refine import HandPoseRefiner
@@ -160,10 +162,35 @@ class Reconstructor:
                 report.append(None)
             except ValueError as exc:
                 report.append(frame_report(f, False, f"not usable: {exc}"))
-        fused, entries = select_grasp_frames(ref, posed, fusion or self.cfg.fusion)
+        fusion = fusion or self.cfg.fusion
+        fused, entries = select_grasp_frames(ref, posed, fusion)
         for i, entry in zip(where, entries, strict=True):
             report[i] = entry
+        if fused and fusion.align_max_shift_m > 0:
+            at = {id(p): i for p, i in zip(posed, where, strict=True)}  # stamps may repeat
+            fused = self._aligned(ref, fused, [report[0]] + [report[at[id(f)]] for f, _ in fused],
+                                  fusion.align_max_shift_m)
         return ref, fused, report
+
+    def _aligned(self, ref: PosedFrame, fused: list, entries: list[dict],
+                 max_shift_m: float) -> list[tuple[PosedFrame, np.ndarray]]:
+        """``fused`` with every ``ref_T_frame`` from poses corrected against each frame's
+        hand mask (``frame_alignment``; the reference's too, for relating the frames only:
+        its own reconstruction keeps its pose); each correction goes into its report entry
+        (``entries``: the reference's, then one per fused frame)."""
+        def corrected(frame: PosedFrame) -> tuple[np.ndarray, dict | None]:
+            if frame.obs.hand_mask is None or frame.hand_mesh is None:
+                return frame.camera_T_root, None  # a rendered mask says nothing new
+            res = align_hand(frame.hand_mesh, frame.hand_mask, frame.object_mask,
+                             frame.obs.intrinsics, max_shift_m)
+            return res.corrected(frame.camera_T_root), res.report()
+
+        ref_pose, entries[0]["alignment"] = corrected(ref)
+        out = []
+        for (frame, _), entry in zip(fused, entries[1:], strict=True):
+            pose, entry["alignment"] = corrected(frame)
+            out.append((frame, relative_pose(ref_pose, pose)))
+        return out
 
     def reconstruct(
         self,

@@ -92,3 +92,30 @@ def test_the_fused_shape_is_carved_to_the_visual_hull_of_the_frames(setup):
     assert (carved.sdf >= uncarved.sdf - 1e-6).all()  # carving only removes
     with pytest.raises(ValueError, match="margin"):
         FusionConfig(carve_margin_voxels=-1.0)
+
+
+def test_each_frames_pose_is_corrected_against_its_hand_mask_before_fusing(setup):
+    rec, (ref, v1, _) = setup
+    true_ref_T_v1 = relative_pose(ref.camera_T_root, v1.camera_T_root)
+
+    def shifted(obs, mm):
+        pose = np.array(obs.camera_T_root)
+        pose[:3, 3] += np.asarray(mm) * 1e-3  # hand-eye error across the line of sight
+        # the contacts come through the same FK: they move with the believed hand
+        return replace(obs, camera_T_root=pose,
+                       contact_points=obs.contact_points + np.asarray(mm) * 1e-3)
+
+    noisy_ref, noisy_v1 = shifted(ref, (6.0, -5.0, 0.0)), shifted(v1, (0.0, 0.0, 0.0))
+    fz = FusionConfig(min_view_angle_deg=0.0)
+    _, fused, report = rec.pose_frames(noisy_ref, [noisy_v1], fz)
+    _, raw, _ = rec.pose_frames(noisy_ref, [noisy_v1], replace(fz, align_max_shift_m=0.0))
+
+    root_v1 = np.append(v1.camera_T_root[:3, 3], 1.0)  # the hand root, seen from v1
+
+    def err(ref_T):  # where v1's view of the hand lands in the reference camera [m]
+        return np.linalg.norm((ref_T - true_ref_T_v1) @ root_v1)
+
+    assert err(raw[0][1]) > 0.007  # uncorrected: the reference's 7.8 mm
+    assert err(fused[0][1]) < 0.4 * err(raw[0][1])
+    assert report[0]["alignment"]["applied"] and report[1]["alignment"]["applied"]
+    assert "alignment" not in rec.pose_frames(ref, [v1], replace(fz, align_max_shift_m=0.0))[2][1]
