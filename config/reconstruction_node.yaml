@@ -46,3 +46,5 @@
     fusion_joint_tolerance: 0.05 # [rad] finger motion beyond this starts a new grasp
     fusion_contact_tolerance: 0.005 # [m] contact motion (in the hand) beyond this does too
     fusion_carve_margin_voxels: 1.0 # the fused shape is cut to the views' hull grown by this; < 0: no cut
+    fusion_align_max_shift: 0.015 # [m] each frame's camera_T_root corrected across the line of
+                                # sight against its hand mask, at most this far; 0: no correction

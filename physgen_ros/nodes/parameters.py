@@ -50,6 +50,7 @@ PARAMETERS: dict[str, Any] = {
     "fusion_joint_tolerance": 0.05,  # [rad] finger motion that starts a new grasp
     "fusion_contact_tolerance": 0.005,  # [m] contact motion in the hand that does too
     "fusion_carve_margin_voxels": 1.0,  # < 0: no carve of the fused shape
+    "fusion_align_max_shift": 0.015,  # [m] each frame's pose corrected against its hand mask
 }
 
 
@@ -71,6 +72,7 @@ def configure_reconstructor(rec: Reconstructor, p: Mapping[str, Any]) -> None:
         joint_tolerance=float(p["fusion_joint_tolerance"]),
         contact_tolerance=float(p["fusion_contact_tolerance"]),
         carve_margin_voxels=None if carve < 0 else carve,
+        align_max_shift_m=float(p["fusion_align_max_shift"]),
     )
     rec.cfg = replace(rec.cfg, sampler=sampler, k=int(p["k"]), seed=int(p["seed"]),
                       fusion=fusion)
