@@ -67,7 +67,8 @@ def test_another_frames_contacts_reach_the_reference_through_the_root(setup):
     assert len(ref.contact_points) >= 2
     missing_one = replace(ref, contact_points=ref.contact_points[1:])
     # a contact fewer is another grasp by default (grasp_frames); not with this tolerance
-    r = rec.reconstruct(missing_one, frames=[v1], fusion=FusionConfig(contact_tolerance=1.0))
+    r = rec.reconstruct(missing_one, frames=[v1],  # the exact root transform: no correction
+                        fusion=FusionConfig(contact_tolerance=1.0, align_max_shift_m=0.0))
     assert r.views == 2
     ref_T_v1 = relative_pose(ref.camera_T_root, v1.camera_T_root)
     through_root = v1.contact_points[0] @ ref_T_v1[:3, :3].T + ref_T_v1[:3, 3]
