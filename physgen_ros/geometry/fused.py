@@ -45,6 +45,7 @@ from physgen_ros.geometry.camera import Intrinsics
 from physgen_ros.geometry.grid import GridPlacement
 from physgen_ros.geometry.lifted import (
     LIFTED_CHANNELS,
+    MIN_DEPTH_M,
     PIXEL_FREE,
     PIXEL_HIDDEN,
     PIXEL_VISIBLE,
@@ -53,7 +54,6 @@ from physgen_ros.geometry.lifted import (
     depth_prior_extent,
     lift_pixel_classes,
     pixel_classes,
-    point_pixels,
 )
 from physgen_ros.geometry.transforms import check_transform
 
@@ -100,16 +100,39 @@ def viewpoint_angle_deg(ref_T_frame: Any, target_ref: Any) -> float:
     return float(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))))
 
 
+def _frame_pixels(frame: FrameEvidence, placement: GridPlacement) -> tuple[np.ndarray, ...]:
+    """Every reference voxel centre seen from ``frame``'s camera: ``(flat pixel index,
+    inside the image and in front of the camera, camera z [m])``, each ``(R³,)``."""
+    intr = frame.intrinsics
+    frame_T_ref = np.eye(4) if frame.ref_T_frame is None else np.linalg.inv(
+        check_transform(frame.ref_T_frame, "ref_T_frame"))
+    # the reference grid is an axis-aligned lattice, so its centres seen from this camera are
+    # a sum of three per-axis terms: broadcasting instead of an (R³, 3) matrix product
+    # (float32: a voxel is ~1e3 pixels' worth of float32 precision)
+    res = placement.resolution
+    centre = placement.normalized_to_metric(np.zeros(3))
+    step = 2.0 * placement.half_extent / res
+    k = (np.arange(res) + 0.5) * step - placement.half_extent
+    rot = frame_T_ref[:3, :3]
+    base = (rot @ centre + frame_T_ref[:3, 3]).astype(np.float32)
+    terms = [np.outer(k, rot[:, a]).astype(np.float32) for a in range(3)]  # x, y, z columns
+    pts = (base + terms[2][:, None, None] + terms[1][None, :, None]
+           + terms[0][None, None, :]).reshape(-1, 3)
+    z = pts[:, 2]
+    in_front = z > MIN_DEPTH_M
+    zs = np.where(in_front, z, 1.0)
+    cols = np.rint(intr.fx * pts[:, 0] / zs + intr.cx).astype(np.int64)
+    rows = np.rint(intr.fy * pts[:, 1] / zs + intr.cy).astype(np.int64)
+    inside = in_front & (cols >= 0) & (cols < intr.width) & (rows >= 0) & (rows < intr.height)
+    return np.where(inside, rows * intr.width + cols, 0), inside, z
+
+
 def _frame_voxel_classes(frame: FrameEvidence, placement: GridPlacement) -> np.ndarray:
     """``(R³,)`` uint8 class of every reference voxel centre in ``frame`` (``_OUTSIDE``: not
     in its image or at/behind its camera)."""
     classes = pixel_classes(frame.object_mask, frame.hand_mask, frame.intrinsics)
-    pts = placement.metric_points().reshape(-1, 3)
-    if frame.ref_T_frame is not None:
-        frame_T_ref = np.linalg.inv(check_transform(frame.ref_T_frame, "ref_T_frame"))
-        pts = pts @ frame_T_ref[:3, :3].T + frame_T_ref[:3, 3]
-    rows, cols, inside = point_pixels(frame.intrinsics, pts)
-    return np.where(inside, classes[rows, cols], _OUTSIDE).astype(np.uint8)
+    flat, inside, _ = _frame_pixels(frame, placement)
+    return np.where(inside, classes.ravel()[flat], _OUTSIDE).astype(np.uint8)
 
 
 def fused_lifted_evidence(
@@ -166,25 +189,17 @@ def in_front_of_hand(
     known, so the space between the camera and the visible fingers is free; the lifted
     channels leave a hand pixel's whole ray without evidence). Frames without
     ``hand_depth`` add nothing."""
-    pts = placement.metric_points().reshape(-1, 3)
-    out = np.zeros(len(pts), bool)
+    out = np.zeros(placement.resolution ** 3, bool)
     margin = margin_voxels * placement.voxel_size
     for f in frames:
-        if f.hand_depth is None:
-            continue
-        depth = np.asarray(f.hand_depth, dtype=np.float64)
-        if f.hand_mask is None:
+        if f.hand_depth is None or f.hand_mask is None:
             continue
         # only where the image shows the hand: behind the object the render's hand is hidden
         seen = (np.asarray(f.hand_mask) > 0) & ~(np.asarray(f.object_mask) > 0)
-        depth = np.where(seen, depth, 0.0)
-        pts_f = pts
-        if f.ref_T_frame is not None:
-            frame_T_ref = np.linalg.inv(check_transform(f.ref_T_frame, "ref_T_frame"))
-            pts_f = pts @ frame_T_ref[:3, :3].T + frame_T_ref[:3, 3]
-        rows, cols, inside = point_pixels(f.intrinsics, pts_f)
-        d = np.where(inside, depth[rows, cols], 0.0)
-        out |= (d > 0) & (pts_f[:, 2] < d - margin)
+        depth = np.where(seen, np.asarray(f.hand_depth, dtype=np.float32), 0.0).ravel()
+        flat, inside, z = _frame_pixels(f, placement)
+        d = np.where(inside, depth[flat], 0.0)
+        out |= (d > 0) & (z < d - margin)
     return out.reshape((placement.resolution,) * 3)
 
 
@@ -233,11 +248,11 @@ def fused_contacts(frames: Sequence[FrameEvidence], merge_m: float = DEFAULT_MER
     return kept
 
 
-def occupancy_to_sdf(occupied: np.ndarray) -> np.ndarray:
-    """SDF (normalised units, negative inside) of a boolean ``(R, R, R)`` occupancy grid."""
+def occupancy_to_sdf(occupied: np.ndarray, voxel: float | None = None) -> np.ndarray:
+    """SDF (normalised units, negative inside) of a boolean ``(R, R, R)`` occupancy grid
+    (``voxel``: the voxel edge in those units, 2 / R by default; give it for a sub-box)."""
     occ = np.asarray(occupied, dtype=bool)
-    res = occ.shape[0]
-    voxel = 2.0 / res
+    voxel = 2.0 / occ.shape[0] if voxel is None else float(voxel)
     if not occ.any():
         return np.full(occ.shape, 2.0 * np.sqrt(3.0), np.float32)
     outside = ndimage.distance_transform_edt(~occ)
@@ -257,5 +272,17 @@ def carve_free_space(sdf: Any, free: Any, margin_voxels: float = 1.0) -> np.ndar
         raise ValueError(f"sdf {s.shape} and free {f.shape} differ")
     if margin_voxels < 0:
         raise ValueError(f"margin_voxels must be ≥ 0, got {margin_voxels}")
-    hull = occupancy_to_sdf(~f) - margin_voxels * 2.0 / s.shape[0]
-    return np.maximum(s, hull).astype(np.float32)
+    # the hull's SDF matters only where the shape is (its sign and the values near its
+    # surface): computed in the shape's box grown by a few voxels, two 64³ distance
+    # transforms becoming two of the box; elsewhere the shape is outside already
+    pad = int(np.ceil(margin_voxels)) + 3
+    inside = np.argwhere(s < 0)
+    if not len(inside):
+        return s.copy()
+    lo = np.maximum(inside.min(axis=0) - pad, 0)
+    hi = np.minimum(inside.max(axis=0) + pad + 1, s.shape)
+    box = tuple(slice(a, b) for a, b in zip(lo, hi, strict=True))
+    out = s.copy()
+    hull = occupancy_to_sdf(~f[box], voxel=2.0 / s.shape[0]) - margin_voxels * 2.0 / s.shape[0]
+    out[box] = np.maximum(s[box], hull)
+    return out.astype(np.float32)

@@ -71,16 +71,19 @@ def _iou(a: np.ndarray, b: np.ndarray, care: np.ndarray) -> float:
 
 def align_hand(
     hand_mesh, hand_mask: np.ndarray, object_mask: np.ndarray, intrinsics: Intrinsics,
-    max_shift_m: float = 0.015, min_iou: float = 0.3,
+    max_shift_m: float = 0.015, min_iou: float = 0.3, rendered: np.ndarray | None = None,
 ) -> AlignmentResult:
     """The x–y correction of the pose ``hand_mesh`` was posed with (module docstring).
 
     ``hand_mesh``: the hand posed in the camera frame at the believed pose [m];
-    ``hand_mask``, ``object_mask``: the image's (H, W) masks.
+    ``hand_mask``, ``object_mask``: the image's (H, W) masks; ``rendered``: the hand's mask
+    rendered at that pose, where the caller has it (else rendered here).
     """
     observed = np.asarray(hand_mask, dtype=bool)
     care = ~np.asarray(object_mask, dtype=bool)
-    rendered = render(intrinsics, [SceneItem(hand_mesh, np.eye(4), "hand")]).hand_mask
+    if rendered is None:
+        rendered = render(intrinsics, [SceneItem(hand_mesh, np.eye(4), "hand")]).hand_mask
+    rendered = np.asarray(rendered, dtype=bool)
     zero = np.zeros(3)
     if not rendered.any() or not observed.any():
         return AlignmentResult(zero, 0.0, 0.0, False, "no hand in the render or the mask")
@@ -91,18 +94,35 @@ def align_hand(
     r0, r1 = max(rows.min() - reach, 0), min(rows.max() + reach + 1, observed.shape[0])
     c0, c1 = max(cols.min() - reach, 0), min(cols.max() + reach + 1, observed.shape[1])
     rendered, observed, care = (m[r0:r1, c0:c1] for m in (rendered, observed, care))
-    shifts = range(-reach, reach + 1)
-    scores = np.array([[_iou(_shift(rendered, du, dv), observed, care) for du in shifts]
-                       for dv in shifts])
-    before = float(scores[reach, reach])
+    # coarse to fine: every second shift, then the 3 × 3 around the best (the IoU of two
+    # silhouettes is smooth in the shift at this scale); unvisited shifts score −1
+    scores = np.full((2 * reach + 1, 2 * reach + 1), -1.0)
+
+    def score(dv: int, du: int) -> float:
+        if scores[dv + reach, du + reach] < 0:
+            scores[dv + reach, du + reach] = _iou(_shift(rendered, du, dv), observed, care)
+        return float(scores[dv + reach, du + reach])
+
+    for dv in range(-reach, reach + 1, 2):
+        for du in range(-reach, reach + 1, 2):
+            score(dv, du)
+    score(0, 0)
+    cv, cu = (int(i) - reach for i in np.unravel_index(int(np.argmax(scores)), scores.shape))
+    for dv in range(max(cv - 1, -reach), min(cv + 1, reach) + 1):
+        for du in range(max(cu - 1, -reach), min(cu + 1, reach) + 1):
+            score(dv, du)
     iv, iu = np.unravel_index(int(np.argmax(scores)), scores.shape)
+    for dv, du in ((iv - 1, iu), (iv + 1, iu), (iv, iu - 1), (iv, iu + 1)):  # the parabola's
+        if 0 <= dv < scores.shape[0] and 0 <= du < scores.shape[1]:
+            score(dv - reach, du - reach)
+    before = float(scores[reach, reach])
     best = float(scores[iv, iu])
     if best < min_iou:
         return AlignmentResult(zero, before, best, False,
                                f"the FK hand and the hand mask do not match (IoU {best:.2f})")
 
     def refine(line: np.ndarray, i: int) -> float:  # vertex of the parabola through 3 points
-        if 0 < i < len(line) - 1:
+        if 0 < i < len(line) - 1 and min(line[i - 1], line[i + 1]) >= 0:
             a, b, c = line[i - 1], line[i], line[i + 1]
             den = a - 2 * b + c
             if den < 0:

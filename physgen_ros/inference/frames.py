@@ -71,14 +71,20 @@ class PosedFrame:
     contacts: np.ndarray  # (K, 3) camera frame [m]; empty: none
     hand_mesh: trimesh.Trimesh | None = None  # the posed hand, camera frame [m]
 
+    def hand_render(self) -> tuple[np.ndarray, np.ndarray]:
+        """(mask, depth) of the posed hand alone at this frame's believed pose: one render,
+        kept (the pose correction and the carve both read it)."""
+        cached = self.__dict__.get("_hand_render")
+        if cached is None:
+            out = render(self.obs.intrinsics, [SceneItem(self.hand_mesh, np.eye(4), "hand")])
+            cached = (out.hand_mask, out.depth)
+            object.__setattr__(self, "_hand_render", cached)
+        return cached
+
     def evidence(self, ref_T_frame: np.ndarray | None = None,
-                 with_depth: bool = False) -> FrameEvidence:
-        """This frame's masks and contacts for ``geometry.fused`` (None: the reference);
-        ``with_depth``: also the posed hand's depth image (one render)."""
-        depth = None
-        if with_depth and self.hand_mesh is not None:
-            depth = render(self.obs.intrinsics,
-                           [SceneItem(self.hand_mesh, np.eye(4), "hand")]).depth
+                 depth: np.ndarray | None = None) -> FrameEvidence:
+        """This frame's masks and contacts for ``geometry.fused`` (None: the reference),
+        with ``depth`` the posed hand's depth image where the caller has it."""
         return FrameEvidence(self.object_mask, self.hand_mask, self.obs.intrinsics,
                              ref_T_frame, self.contacts, depth)
 

@@ -182,7 +182,7 @@ class Reconstructor:
             if frame.obs.hand_mask is None or frame.hand_mesh is None:
                 return frame.camera_T_root, None  # a rendered mask says nothing new
             res = align_hand(frame.hand_mesh, frame.hand_mask, frame.object_mask,
-                             frame.obs.intrinsics, max_shift_m)
+                             frame.obs.intrinsics, max_shift_m, rendered=frame.hand_render()[0])
             return res.corrected(frame.camera_T_root), res.report()
 
         ref_pose, entries[0]["alignment"] = corrected(ref)
@@ -300,8 +300,8 @@ class Reconstructor:
             # and the fingers it sees (the posed hand's depth, one render a frame)
             free = (lifted if lifted is not None
                     else fused_lifted_evidence(evidence, placement))[2] > 0
-            seen = [ref.evidence(with_depth=True)] + [
-                f.evidence(ref_T_f, with_depth=True) for f, ref_T_f in others]
+            seen = [ref.evidence(depth=ref.hand_render()[1])] + [
+                f.evidence(ref_T_f, f.hand_render()[1]) for f, ref_T_f in others]
             free |= in_front_of_hand(seen, placement, carve)
             sdf = carve_free_space(sdf, free, carve)
         try:
