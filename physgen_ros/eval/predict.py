@@ -20,10 +20,10 @@ import numpy as np
 from physgen_ros.eval.baseline import geometric_baseline
 from physgen_ros.geometry.fused import FrameEvidence, fused_contacts, relative_pose
 from physgen_ros.geometry.grid import GridPlacement
-from physgen_ros.geometry.render import SceneItem, render
 from physgen_ros.geometry.sdf import sdf_to_mesh
 from physgen_ros.inference.diagnostics import interpenetration_volume_cm3, mean_contact_residual_mm
-from physgen_ros.inference.frame_alignment import align_hand
+from physgen_ros.inference.frame_alignment import aligned_pose
+from physgen_ros.inference.frames import pose_frame
 
 
 @dataclass(frozen=True, eq=False)
@@ -87,26 +87,13 @@ def predict_baseline(
         if obs.contact_points is None
         else np.asarray(obs.contact_points, dtype=np.float64).reshape(-1, 3)
     )
-    def depth(pose: np.ndarray, joints: Any, intrinsics: Any) -> np.ndarray:
-        mesh = hand.posed_mesh(hand.joint_vector(dict(joints)), pose)
-        return render(intrinsics, [SceneItem(mesh, np.eye(4), "hand")]).depth
-
-    def aligned(o: Any) -> np.ndarray:
-        """The frame's pose corrected against its hand mask, as the model's frames are."""
-        pose = np.asarray(o.camera_T_root, dtype=np.float64)
-        if align_m <= 0 or o.hand_mask is None:
-            return pose
-        mesh = hand.posed_mesh(hand.joint_vector(dict(o.joint_positions)), pose)
-        return align_hand(mesh, o.hand_mask, o.object_mask, o.intrinsics, align_m).corrected(pose)
-
-    ref_aligned = aligned(obs) if frames else camera_T_root
-    evidence = [
-        FrameEvidence(f.object_mask, f.hand_mask, f.intrinsics,
-                      relative_pose(ref_aligned, aligned(f)), f.contact_points,
-                      depth(np.asarray(f.camera_T_root, float), f.joint_positions, f.intrinsics))
-        for f in frames
-    ]
-    ref_depth = depth(camera_T_root, obs.joint_positions, obs.intrinsics) if frames else None
+    # every frame posed as the model's are (inference.frames): one hand render each serves
+    # the pose correction against its hand mask and the carve in front of the seen fingers
+    posed = [pose_frame(hand, None, o) for o in (obs, *frames)] if frames else []
+    poses = [aligned_pose(p, align_m)[0] for p in posed]
+    evidence = [p.evidence(relative_pose(poses[0], pose), p.hand_render()[1])
+                for p, pose in zip(posed[1:], poses[1:], strict=True)]
+    ref_depth = posed[0].hand_render()[1] if frames else None
     if evidence:
         contacts = fused_contacts([FrameEvidence(obs.object_mask, None, obs.intrinsics, None,
                                                  contacts), *evidence])

@@ -29,6 +29,7 @@ import numpy as np
 
 from physgen_ros.geometry.camera import Intrinsics
 from physgen_ros.geometry.render import SceneItem, render
+from physgen_ros.inference.frames import PosedFrame
 
 
 @dataclass(frozen=True)
@@ -133,3 +134,14 @@ def align_hand(
     dv = iv - reach + refine(scores[:, iu], iv)
     t = np.array([du * z / intrinsics.fx, dv * z / intrinsics.fy, 0.0])
     return AlignmentResult(t, before, best, True)
+
+
+def aligned_pose(frame: PosedFrame, max_shift_m: float) -> tuple[np.ndarray, dict | None]:
+    """``frame``'s ``camera_T_root`` corrected by :func:`align_hand` (its kept hand render)
+    and the correction's report; unchanged and None when its hand mask was rendered from FK
+    (it says nothing new) or ``max_shift_m`` is 0."""
+    if max_shift_m <= 0 or frame.obs.hand_mask is None or frame.hand_mesh is None:
+        return frame.camera_T_root, None
+    res = align_hand(frame.hand_mesh, frame.hand_mask, frame.object_mask, frame.obs.intrinsics,
+                     max_shift_m, rendered=frame.hand_render()[0])
+    return res.corrected(frame.camera_T_root), res.report()

@@ -138,17 +138,21 @@ def pose_frame(hand: HandModel, sensors: HandSensors | None, obs: Observation) -
             "the hand pose puts the hand at or behind the camera (z ≤ 1 cm): check "
             "camera_T_root / the mount and calibration"
         )
-    hand_mask = obs.hand_mask
+    hand_mask, rendered = obs.hand_mask, None
     if hand_mask is None:
-        hand_mask = render(obs.intrinsics, [SceneItem(hand_mesh, np.eye(4), "hand")]).hand_mask
+        out = render(obs.intrinsics, [SceneItem(hand_mesh, np.eye(4), "hand")])
+        hand_mask, rendered = out.hand_mask, (out.hand_mask, out.depth)
     hand_mask = np.asarray(hand_mask).astype(bool)
     if hand_mask.shape != obj_mask.shape:
         raise ValueError(
             f"hand mask is {hand_mask.shape[::-1]}, image is {obj_mask.shape[::-1]}"
         )
     contacts = observation_contacts(obs, hand, sensors, link_tfs)
-    return PosedFrame(obs, rgb, obj_mask, hand_mask, camera_T_root, q, tips,
-                      np.asarray(hand_mesh.vertices), contacts, hand_mesh)
+    posed = PosedFrame(obs, rgb, obj_mask, hand_mask, camera_T_root, q, tips,
+                       np.asarray(hand_mesh.vertices), contacts, hand_mesh)
+    if rendered is not None:  # the render that made the mask is the one hand_render keeps
+        object.__setattr__(posed, "_hand_render", rendered)
+    return posed
 
 
 def frame_report(obs: Observation, fused: bool, reason: str | None = None,

@@ -45,7 +45,7 @@ from physgen_ros.geometry.sdf import sdf_to_mesh
 from physgen_ros.hand.model import HandModel
 from physgen_ros.inference.conditioning import build_conditioning
 from physgen_ros.inference.diagnostics import interpenetration_volume_cm3, mean_contact_residual_mm
-from physgen_ros.inference.frame_alignment import align_hand
+from physgen_ros.inference.frame_alignment import aligned_pose
 from physgen_ros.inference.frames import Observation, PosedFrame, frame_report, pose_frame
 from physgen_ros.inference.grasp_frames import FusionConfig, select_grasp_frames
 from physgen_ros.inference.hand_refine import HandPoseRefiner
@@ -178,17 +178,10 @@ class Reconstructor:
         hand mask (``frame_alignment``; the reference's too, for relating the frames only:
         its own reconstruction keeps its pose); each correction goes into its report entry
         (``entries``: the reference's, then one per fused frame)."""
-        def corrected(frame: PosedFrame) -> tuple[np.ndarray, dict | None]:
-            if frame.obs.hand_mask is None or frame.hand_mesh is None:
-                return frame.camera_T_root, None  # a rendered mask says nothing new
-            res = align_hand(frame.hand_mesh, frame.hand_mask, frame.object_mask,
-                             frame.obs.intrinsics, max_shift_m, rendered=frame.hand_render()[0])
-            return res.corrected(frame.camera_T_root), res.report()
-
-        ref_pose, entries[0]["alignment"] = corrected(ref)
+        ref_pose, entries[0]["alignment"] = aligned_pose(ref, max_shift_m)
         out = []
         for (frame, _), entry in zip(fused, entries[1:], strict=True):
-            pose, entry["alignment"] = corrected(frame)
+            pose, entry["alignment"] = aligned_pose(frame, max_shift_m)
             out.append((frame, relative_pose(ref_pose, pose)))
         return out
 

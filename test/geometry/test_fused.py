@@ -4,6 +4,7 @@ free; one frame is today's single-view volume; contacts of one grasp seen twice 
 
 import numpy as np
 import pytest
+from closed_forms import sphere_mask
 
 from physgen_ros.geometry.camera import Intrinsics
 from physgen_ros.geometry.fused import (
@@ -22,14 +23,6 @@ RADIUS = 0.05
 DIST = 0.4
 
 
-def _sphere_mask(intr: Intrinsics, centre: np.ndarray, radius: float) -> np.ndarray:
-    """Pixels whose ray through the pixel centre meets the sphere (closed form)."""
-    rays = intr.pixel_rays()
-    d = rays / np.linalg.norm(rays, axis=-1, keepdims=True)
-    along = d @ centre
-    return np.linalg.norm(centre) ** 2 - along**2 <= radius**2
-
-
 def _camera_T_root(eye) -> np.ndarray:
     """A camera at ``eye`` (root frame, m) looking at the root's origin, where the sphere is."""
     return np.linalg.inv(look_at(np.asarray(eye, float), np.zeros(3), up=(0.0, 0.0, 1.0)))
@@ -38,7 +31,7 @@ def _camera_T_root(eye) -> np.ndarray:
 def _sphere_frame(camera_T_root: np.ndarray, camera_ref_T_root: np.ndarray) -> FrameEvidence:
     centre = camera_T_root[:3, 3]  # the sphere sits at the root's origin
     return FrameEvidence(
-        _sphere_mask(INTR, centre, RADIUS), None, INTR,
+        sphere_mask(INTR, centre, RADIUS), None, INTR,
         relative_pose(camera_ref_T_root, camera_T_root),
     )
 

@@ -3,6 +3,7 @@ hand, voxels outside the image, the depth-prior band of a square silhouette."""
 
 import numpy as np
 import pytest
+from closed_forms import sphere_mask
 
 from physgen_ros.geometry.camera import Intrinsics
 from physgen_ros.geometry.grid import GridPlacement
@@ -21,14 +22,6 @@ CENTRE = np.array([0.01, -0.005, 0.4])
 RADIUS = 0.05
 
 
-def _sphere_mask(intr: Intrinsics, centre: np.ndarray, radius: float) -> np.ndarray:
-    """Pixels whose ray through the pixel centre meets the sphere (closed form)."""
-    rays = intr.pixel_rays()
-    d = rays / np.linalg.norm(rays, axis=-1, keepdims=True)
-    along = d @ centre
-    return np.linalg.norm(centre) ** 2 - along**2 <= radius**2
-
-
 def _cone_angle(points: np.ndarray) -> np.ndarray:
     """Angle between each point's ray and the ray to the sphere centre [rad]."""
     c = CENTRE / np.linalg.norm(CENTRE)
@@ -38,7 +31,7 @@ def _cone_angle(points: np.ndarray) -> np.ndarray:
 
 def test_a_spheres_silhouette_lifts_to_its_viewing_cone():
     placement = GridPlacement(CENTRE, 0.08, np.eye(3), 32)
-    lifted = lifted_evidence(_sphere_mask(INTR, CENTRE, RADIUS), None, INTR, placement)
+    lifted = lifted_evidence(sphere_mask(INTR, CENTRE, RADIUS), None, INTR, placement)
     assert lifted.shape == (4, 32, 32, 32) and lifted.dtype == np.float32
     pts = placement.metric_points()
     half_angle = np.arcsin(RADIUS / np.linalg.norm(CENTRE))
@@ -57,7 +50,7 @@ def test_a_spheres_silhouette_lifts_to_its_viewing_cone():
 
 def test_a_voxel_behind_the_hand_is_hidden_and_one_outside_the_hull_has_no_evidence():
     placement = GridPlacement(CENTRE, 0.08, np.eye(3), 32)
-    sphere = _sphere_mask(INTR, CENTRE, RADIUS)
+    sphere = sphere_mask(INTR, CENTRE, RADIUS)
     u0 = INTR.project(CENTRE)[0]
     hand = np.zeros_like(sphere)
     hand[:, int(u0) - 3 : int(u0) + 4] = True  # a finger across the sphere, top to bottom
@@ -148,7 +141,7 @@ def test_the_depth_anchor_is_the_contacts_else_the_fingertips():
 
 def test_with_an_anchor_the_lifted_volume_gains_the_depth_prior_channel():
     placement = GridPlacement(CENTRE, 0.08, np.eye(3), 32)
-    sphere = _sphere_mask(INTR, CENTRE, RADIUS)
+    sphere = sphere_mask(INTR, CENTRE, RADIUS)
     four = lifted_evidence(sphere, None, INTR, placement)
     five = lifted_evidence(sphere, None, INTR, placement, anchor=CENTRE[None])
     assert five.shape == (5, 32, 32, 32) and five.dtype == np.float32
