@@ -19,8 +19,8 @@ from typing import Any
 import numpy as np
 
 from physgen_ros.eval.config import split_view_method, view_method
+from physgen_ros.eval.report import ALL_BIN, _fmt, _table  # the tables.md formatting
 
-ALL_BIN = "All"
 VIEW_METRICS = (
     ("cd", "CD ↓"),
     ("voxel_iou", "Voxel-IoU ↑"),
@@ -31,20 +31,9 @@ VIEW_METRICS = (
 ANGLE_EDGES = (0.0, 30.0, 60.0, 90.0, 120.0, 180.01)
 
 
-def _fmt(v: Any) -> str:
-    if v is None or (isinstance(v, float) and not math.isfinite(v)):
-        return "–"
-    return f"{v:.4g}"
-
-
 def _mean(values: list) -> float | None:
     vals = [float(v) for v in values if v is not None and math.isfinite(float(v))]
     return float(np.mean(vals)) if vals else None
-
-
-def _table(header: list[str], rows: list[list[str]]) -> list[str]:
-    return ["| " + " | ".join(header) + " |", "|" + "---|" * len(header),
-            *("| " + " | ".join(r) + " |" for r in rows)]
 
 
 def render_views(results: dict, records: list[dict], cfg: Any) -> str:
