@@ -18,6 +18,7 @@ def _cmd_data_generate(args: argparse.Namespace) -> int:
         grasps_per_object=args.grasps_per_object,
         split=args.split,
         mesh_folder=args.mesh_folder,
+        mesh_split=args.mesh_split,
         compact=args.compact,
     )
     print(json.dumps(generate(cfg, args.out, parse_shard(args.shard), args.workers)))
@@ -79,6 +80,9 @@ def add_data(sub: argparse._SubParsersAction) -> None:
         choices=("train", "test", "test_unseen_families", "test_unseen_instances"),
     )
     gen.add_argument("--mesh-folder", default=None, help="use these meshes (metres) instead")
+    gen.add_argument("--mesh-split", default="all", choices=("all", "train", "val"),
+                     help="a mesh folder's files: all, the nine tenths for training, or the "
+                     "held-out tenth (data.generate.mesh_split)")
     gen.add_argument("--shard", default="0/1", help="i/N: this machine's share of the shards")
     gen.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
     gen.add_argument("--compact", action="store_true",

@@ -36,6 +36,11 @@ from physgen_ros.geometry.posed_sdf import DEFAULT_SCENE_PAD_M, build_object_vol
 KINDS = ("pretrain", "grasp")
 GRASP_ATTEMPTS = 3
 SPLITS = ("train", "test", "test_unseen_families", "test_unseen_instances")
+MESH_SPLITS = ("all", "train", "val")
+# The real-shape validation split: every tenth file of a folder by name, from the sixth on
+# (so 126 files hold out 13, 43 hold out 4). By index rather than by a hash of the name so
+# that it is exactly a tenth of each folder; the folders are read-only, so the split is fixed.
+MESH_VAL_EVERY, MESH_VAL_OFFSET = 10, 5
 
 
 @dataclass(frozen=True)
@@ -49,6 +54,7 @@ class GenerateConfig:
     grasps_per_object: int = 10
     split: str = "train"
     mesh_folder: str | None = None
+    mesh_split: str = "all"  # MESH_SPLITS: a mesh folder's files, its training part, its tenth
     hand: str = "icub_left_hand_mk3"
     compact: bool = False  # SDFs through storage.encode_sdf (training sets; ~3x smaller)
     sample: SampleConfig = field(default_factory=SampleConfig)
@@ -69,6 +75,10 @@ class GenerateConfig:
             raise ValueError(f"seed must be ≥ 0, got {self.seed}")
         if self.mesh_folder is not None and not Path(self.mesh_folder).is_dir():
             raise ValueError(f"mesh folder not found: {self.mesh_folder}")
+        if self.mesh_split not in MESH_SPLITS:
+            raise ValueError(f"mesh split must be one of {MESH_SPLITS}, got {self.mesh_split!r}")
+        if self.mesh_split != "all" and self.mesh_folder is None:
+            raise ValueError("a mesh split needs a mesh folder")
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -85,12 +95,24 @@ def parse_shard(text: str) -> tuple[int, int]:
     return i, n
 
 
+def mesh_split(objects: list, part: str) -> list:
+    """A mesh folder's objects (sorted by file name) → its ``part`` of :data:`MESH_SPLITS`:
+    ``"val"`` is every :data:`MESH_VAL_EVERY`-th from index :data:`MESH_VAL_OFFSET`,
+    ``"train"`` the rest, ``"all"`` everything."""
+    if part not in MESH_SPLITS:
+        raise ValueError(f"mesh split must be one of {MESH_SPLITS}, got {part!r}")
+    if part == "all":
+        return list(objects)
+    held = [i % MESH_VAL_EVERY == MESH_VAL_OFFSET for i in range(len(objects))]
+    return [o for o, h in zip(objects, held, strict=True) if h == (part == "val")]
+
+
 def object_list(cfg: GenerateConfig) -> list[ObjectInstance | object]:
     """The dataset's objects in shard order (ObjectSpec for procedural ones, built lazily;
     :func:`catalog.procedural_objects`)."""
     if cfg.mesh_folder is not None:
-        objs = load_mesh_folder(cfg.mesh_folder, seed=cfg.seed)
-        return list(objs[: cfg.objects])
+        objs = mesh_split(load_mesh_folder(cfg.mesh_folder, seed=cfg.seed), cfg.mesh_split)
+        return objs[: cfg.objects]
     if cfg.split == "test" and cfg.objects > PROTECTED_TEST_OBJECTS:
         warnings.warn(
             f"a test split of {cfg.objects} > {PROTECTED_TEST_OBJECTS} objects may share "

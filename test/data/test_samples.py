@@ -9,7 +9,7 @@ from rosbags.highlevel import AnyReader
 from msg_adapters.bag_layout import TOPICS
 from msg_adapters.image import image_to_rgb
 from physgen_ros.data.bags import sample_to_bag
-from physgen_ros.data.generate import GenerateConfig, generate, parse_shard
+from physgen_ros.data.generate import GenerateConfig, generate, mesh_split, parse_shard
 from physgen_ros.data.grasps import GraspConfig
 from physgen_ros.data.samples import SampleConfig
 from physgen_ros.data.shapes import rebuild_object
@@ -151,6 +151,18 @@ def test_bad_arguments(tmp_path):
             workers=1,
             progress=False,
         )
+
+
+def test_mesh_split_holds_out_a_fixed_tenth(tmp_path):
+    names = [f"m{i:02d}" for i in range(43)]
+    val, train = mesh_split(names, "val"), mesh_split(names, "train")
+    assert val == ["m05", "m15", "m25", "m35"]  # every tenth from the sixth, by name
+    assert sorted(val + train) == names and not set(val) & set(train)
+    assert mesh_split(names, "all") == names
+    with pytest.raises(ValueError, match="mesh split must be"):
+        mesh_split(names, "test")
+    with pytest.raises(ValueError, match="needs a mesh folder"):
+        GenerateConfig(kind="grasp", objects=1, views=1, mesh_split="val")
 
 
 def test_views_whose_footprint_is_under_a_canvas_pixel_are_redrawn():
