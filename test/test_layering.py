@@ -10,6 +10,8 @@ a submodule also counts its parent packages (their ``__init__`` runs). The rules
   ``bench``);
 - no import cycle between subpackages (a top-level module such as ``resources`` counts as one);
 - each live-side subpackage imports only the layers below it (:data:`MAY_IMPORT`);
+- no import cycle between modules either (:func:`module_cycles`), and no module longer than
+  :data:`MAX_LINES` lines;
 - every import of the package names a module that exists (a stale path would otherwise be
   served by another checkout's editable install, or fail only when a lazy import runs).
 
@@ -46,6 +48,8 @@ MAY_IMPORT: dict[str, set[str]] = {
     _P + "replay": _LIVE | _FOUNDATION | {_P + "eval"},  # eval: metrics against ground truth
 }
 FREE = {*OFFLINE, _P + "cli"}
+#: a module longer than this does more than one thing: split it by responsibility
+MAX_LINES = 400
 
 
 def module_files(root: Path = ROOT) -> dict[str, Path]:
@@ -93,6 +97,37 @@ def imports_of(name: str, files: Mapping[str, Path]) -> set[str]:
             found.update(p for p in prefixes if p in files)
     found.discard(name)
     return found
+
+
+def module_imports_of(name: str, files: Mapping[str, Path]) -> set[str]:
+    """The checked modules that ``name`` names in its imports, without the parent packages
+    :func:`imports_of` adds: ``from a.b import c`` is an edge to ``a.b.c`` when that is a
+    module, else to ``a.b``. The module-level cycle check uses this: a package's
+    ``__init__`` that re-exports its submodules would otherwise close a loop with each of
+    them that no import in the source makes."""
+    found = set()
+    for module, names, _ in _import_nodes(name, files):
+        subs = [f"{module}.{n}" for n in names if f"{module}.{n}" in files]
+        if subs:
+            found.update(subs)
+        if module in files and (not names or len(subs) < len(names)):
+            found.add(module)
+    found.discard(name)
+    return found
+
+
+def module_cycles(files: Mapping[str, Path] | None = None) -> list[list[str]]:
+    """The groups of modules that import each other, directly or around a loop (lazy imports
+    count: a cycle broken only by importing inside a function is still a knot)."""
+    files = module_files() if files is None else files
+    return cycles((a, b) for a in files for b in module_imports_of(a, files))
+
+
+def long_modules(files: Mapping[str, Path] | None = None, limit: int = MAX_LINES) -> list[str]:
+    """``file: lines`` of every checked module longer than ``limit`` lines."""
+    files = module_files() if files is None else files
+    counts = {name: len(path.read_text().splitlines()) for name, path in files.items()}
+    return [f"{files[n]}: {c} lines" for n, c in sorted(counts.items()) if c > limit]
 
 
 def unresolved_imports(files: Mapping[str, Path]) -> list[str]:
@@ -256,6 +291,38 @@ def test_no_import_cycles_between_subpackages() -> None:
 def test_each_layer_imports_only_the_layers_below() -> None:
     bad = forbidden_edges(unit_edges(import_graph()))
     assert not bad, "\n".join(bad)
+
+
+def test_the_module_checks_see_cycles_and_length(tmp_path: Path) -> None:
+    pkg = tmp_path / "physgen_ros" / "train"
+    pkg.mkdir(parents=True)
+    (tmp_path / "msg_adapters").mkdir()
+    for init in (tmp_path / "physgen_ros", pkg, tmp_path / "msg_adapters"):
+        (init / "__init__.py").write_text("")
+    (pkg / "__init__.py").write_text("from . import a, b, c\n")  # re-exports: not a cycle
+    (pkg / "a.py").write_text("from physgen_ros.train import b\n")
+    (pkg / "b.py").write_text("def f():\n    from .c import g\n")  # lazy still counts
+    (pkg / "c.py").write_text("import physgen_ros.train.a\n" + "x = 1\n" * 5)
+    files = module_files(tmp_path)
+    assert module_cycles(files) == [["physgen_ros.train.a", "physgen_ros.train.b",
+                                     "physgen_ros.train.c"]]
+    assert long_modules(files, limit=5) == [f"{pkg / 'c.py'}: 6 lines"]
+    (pkg / "c.py").write_text("x = 1\n")
+    assert module_cycles(files) == []
+
+
+def test_no_import_cycles_between_modules() -> None:
+    groups = module_cycles()
+    assert not groups, "modules that import each other:\n" + "\n".join(
+        "  " + " <-> ".join(g) for g in groups
+    )
+
+
+def test_no_module_is_longer_than_the_limit() -> None:
+    long = long_modules()
+    assert not long, f"modules over {MAX_LINES} lines (split them by responsibility):\n" + (
+        "\n".join("  " + line for line in long)
+    )
 
 
 def test_every_import_names_an_existing_module() -> None:

@@ -28,7 +28,7 @@ from physgen_ros.geometry.lifted import depth_anchor
 from physgen_ros.touch.contacts import touch_tensor
 from physgen_ros.train.flow_config import STAGES
 from physgen_ros.train.latents import check_latents
-from physgen_ros.train.reflow import ReflowPairs, pair_noise
+from physgen_ros.train.reflow_pairs import ReflowPairs, pair_noise
 
 
 def _pool_to(x: torch.Tensor, size: int, where: str) -> torch.Tensor:

@@ -36,7 +36,6 @@ from __future__ import annotations
 
 import json
 import os
-from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -45,24 +44,20 @@ import torch
 from tqdm import tqdm
 
 from physgen_ros.data.storage import DATASET_FILE, ShardedDataset
-from physgen_ros.inference.sampler import SamplerConfig, seed_noise, time_grid
+from physgen_ros.inference.sampler import SamplerConfig, time_grid
 from physgen_ros.models.checkpoint import load_checkpoint, read_checkpoint_config
 from physgen_ros.models.flow import FlowCondition, FlowTransformer, guided_velocity, null_condition
 from physgen_ros.models.precision import autocast, resolve_precision
-from physgen_ros.train.latents import metadata_digest, same_encoder
-
-PAIRS_KIND = "reflow_pairs"
-PAIRS_VERSION = 1
-
-
-def pair_seed(digest: str) -> int:
-    """The noise seed of the view whose metadata digest is ``digest`` (31 bits)."""
-    return int(digest[:8], 16) & 0x7FFFFFFF
-
-
-def pair_noise(seed: int, shape: Sequence[int]) -> torch.Tensor:
-    """ε of one view, ``shape`` = (C, r, r, r): the draw ``sampler.sample`` makes for ``seed``."""
-    return seed_noise(seed, tuple(shape))
+from physgen_ros.train.flow import load_vae
+from physgen_ros.train.flow_data import FlowExamples
+from physgen_ros.train.latents import metadata_digest
+from physgen_ros.train.reflow_pairs import (
+    PAIRS_KIND,
+    PAIRS_VERSION,
+    check_header,
+    pair_noise,
+    pair_seed,
+)
 
 
 def teacher_latents(
@@ -119,19 +114,6 @@ def evenly_spread(n: int, k: int) -> list[int]:
     return sorted({round(float(i)) for i in np.linspace(0, n - 1, k)})
 
 
-def _check_header(root: Path, header: dict[str, Any], vae: dict[str, Any],
-                  teacher: dict[str, Any] | None) -> None:
-    if header.get("kind") != PAIRS_KIND:
-        raise ValueError(f"{root} is not a reflow pairs folder (kind {header.get('kind')!r})")
-    if not same_encoder(header["vae"], vae):
-        raise ValueError(f"{root} holds pairs in another VAE's latent space "
-                         f"({header['vae'].get('checkpoint')}); make them again")
-    if teacher is not None and (header["teacher"]["sha256"] != teacher["sha256"]
-                                or header["teacher"]["sampler"] != teacher["sampler"]):
-        raise ValueError(f"{root} holds pairs of another teacher or sampler "
-                         f"({header['teacher']}); delete it or use another folder")
-
-
 def make_pairs(
     examples: Any,
     out: str | Path,
@@ -162,7 +144,7 @@ def make_pairs(
               "source": str(ds.root.resolve()), "teacher": teacher, "vae": vae_id}
     header_path = out / DATASET_FILE
     if header_path.is_file():
-        _check_header(out, json.loads(header_path.read_text()), vae_id, teacher)
+        check_header(out, json.loads(header_path.read_text()), vae_id, teacher)
     else:
         out.mkdir(parents=True, exist_ok=True)
         header_path.write_text(json.dumps(header, indent=2))
@@ -211,52 +193,6 @@ def make_pairs(
     return {"out": str(out), "pairs": pairs, "made_shards": made, "skipped_shards": skipped}
 
 
-class ReflowPairs:
-    """The pairs of a folder for dataset ``source``: ``pairs[j]`` → (latent (C, r, r, r) float32,
-    seed) for the dataset's sample ``j``; ``j in pairs`` says whether it has one.
-
-    Checked at construction: the header (kind, VAE latent space) and every pair's metadata
-    digest against its source sample. Shards are read lazily, one cached.
-    """
-
-    def __init__(self, root: str | Path, source: ShardedDataset, vae_id: dict[str, Any]) -> None:
-        self.root = Path(root)
-        header_path = self.root / DATASET_FILE
-        if not header_path.is_file():
-            raise FileNotFoundError(f"no reflow pairs in {self.root} (physgen train reflow-pairs)")
-        self.header = json.loads(header_path.read_text())
-        _check_header(self.root, self.header, vae_id, None)
-        where: dict[tuple[int, int], int] = {}
-        for j in range(len(source)):
-            where[source.locate(j)] = j
-        self._rows: dict[int, tuple[int, int]] = {}
-        for meta_path in sorted(self.root.glob("shard_*.json")):
-            shard = int(meta_path.stem.split("_")[1])
-            for row, d in enumerate(json.loads(meta_path.read_text())["samples"]):
-                j = where.get((shard, int(d["index"])))
-                if j is None or metadata_digest(source.metadata(j)) != d["source"]:
-                    raise ValueError(f"{self.root} shard {shard} view {d['index']} does not "
-                                     f"match {source.root} (regenerated dataset?); delete it")
-                self._rows[j] = (shard, row)
-        if not self._rows:
-            raise ValueError(f"{self.root} holds no complete shard of pairs")
-        self._open: tuple[int, dict[str, np.ndarray]] | None = None
-
-    def __len__(self) -> int:
-        return len(self._rows)
-
-    def __contains__(self, j: int) -> bool:
-        return j in self._rows
-
-    def __getitem__(self, j: int) -> tuple[np.ndarray, int]:
-        shard, row = self._rows[j]
-        if self._open is None or self._open[0] != shard:
-            with np.load(self.root / f"shard_{shard:05d}.npz") as npz:
-                self._open = (shard, {k: npz[k] for k in npz.files})
-        arrays = self._open[1]
-        return arrays["latent"][row].astype(np.float32), int(arrays["seed"][row])
-
-
 def pairs_main(
     cfg: Any, teacher_flow: str | Path, sampler: SamplerConfig, views_per_shard: int,
     batch_size: int = 4,
@@ -264,9 +200,6 @@ def pairs_main(
 ) -> list[dict[str, Any]]:
     """``physgen train reflow-pairs``: the pairs of every ``data.train`` folder of flow config
     ``cfg`` into its ``data.train_pairs`` folder, made by ``teacher_flow`` with ``sampler``."""
-    from physgen_ros.train.flow import load_vae
-    from physgen_ros.train.flow_data import FlowExamples
-
     if len(cfg.data.train_pairs) != len(cfg.data.train):
         raise ValueError("data.train_pairs must name one pairs folder per data.train folder")
     vae, vae_id = load_vae(cfg.vae)

@@ -33,14 +33,8 @@ from physgen_ros.train.latents import (
     same_encoder,
     vae_fingerprint,
 )
-from physgen_ros.train.reflow import (
-    ReflowPairs,
-    evenly_spread,
-    pair_noise,
-    pair_seed,
-    pairs_main,
-    teacher_latents,
-)
+from physgen_ros.train.reflow import evenly_spread, pairs_main, teacher_latents
+from physgen_ros.train.reflow_pairs import ReflowPairs, pair_noise, pair_seed
 
 CANVAS = 64  # stored canvas; the tiny model's is 32 (pooled ×2)
 PLACEMENT = GridPlacement(center=(0.0, 0.0, 0.4), half_extent=0.1)
