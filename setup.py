@@ -33,7 +33,7 @@ setup(
     entry_points={
         "console_scripts": [
             "physgen = physgen_ros.cli:main",
-            "reconstruction_node = physgen_ros.nodes.reconstruction_node:main",
+            "reconstruction_node = physgen_ros.nodes.reconstruction_main:main",
             "xela_can_bridge = physgen_ros.nodes.xela_can_bridge:main",
         ],
     },

@@ -7,7 +7,7 @@ import torch
 
 from physgen_ros.hand.model import HandModel
 from physgen_ros.inference.pipeline import Reconstructor, ReconstructorConfig
-from physgen_ros.inference.sampler import GuidanceConfig, SamplerConfig
+from physgen_ros.inference.sampler_config import GuidanceConfig, SamplerConfig
 from physgen_ros.models.flow import FlowTransformer
 from physgen_ros.models.flow_config import flow_tiny
 from physgen_ros.models.vae import StructureVAE, vae_tiny

@@ -113,7 +113,7 @@ def _node_command() -> list[str]:
         script = Path(found) if found else None
     if script is not None:
         return [sys.executable, str(script)]
-    code = "from physgen_ros.nodes.reconstruction_node import main; main()"
+    code = "from physgen_ros.nodes.reconstruction_main import main; main()"
     return [sys.executable, "-c", code]
 
 

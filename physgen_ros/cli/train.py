@@ -46,7 +46,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
         cfg = load_flow_config(args.config, args.overrides)
         if args.what == "reflow-pairs":
-            from physgen_ros.inference.sampler import SamplerConfig
+            from physgen_ros.inference.sampler_config import SamplerConfig
             from physgen_ros.train.config import read_config_file
             from physgen_ros.train.reflow import pairs_main
 

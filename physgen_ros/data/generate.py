@@ -186,7 +186,7 @@ def generate(
 ) -> dict:
     """Generate (or resume) this machine's shards of the dataset; return a summary."""
     out = Path(out)
-    write_dataset_info(out, cfg.to_dict(), added={"compact": False})
+    write_dataset_info(out, cfg.to_dict(), added={"compact": False, "mesh_split": "all"})
     i, n = shard
     objects = object_list(cfg)
     todo = [

@@ -29,7 +29,7 @@ from physgen_ros.data.samples import sample_observation
 from physgen_ros.data.storage import ShardedDataset
 from physgen_ros.eval.metrics import chamfer_distance
 from physgen_ros.inference.pipeline import Reconstructor
-from physgen_ros.inference.sampler import SamplerConfig
+from physgen_ros.inference.sampler_config import SamplerConfig
 
 
 def parse_setting(spec: str, base: SamplerConfig) -> tuple[str, SamplerConfig]:

@@ -42,7 +42,6 @@ sample, noise setting, method and seed), ``tables.md``, ``plot_<metric>.png`` an
 from __future__ import annotations
 
 import functools
-import json
 import time
 from collections.abc import Mapping
 from pathlib import Path
@@ -52,11 +51,11 @@ import numpy as np
 
 from physgen_ros.data.catalog import rebuild_object
 from physgen_ros.data.storage import ShardedDataset
-from physgen_ros.eval.aggregate import aggregate, aggregate_per_object, jsonable, per_bin_spread
+from physgen_ros.eval.aggregate import per_bin_spread
 from physgen_ros.eval.config import MODEL_METHODS, EvalConfig, occlusion_bin, view_method
 from physgen_ros.eval.metrics import evaluate_reconstruction, is_valid_mesh
 from physgen_ros.eval.multiview import GraspViews, frame_observations, view_angles_deg
-from physgen_ros.eval.noise import NoiseSpec, noise_rng, perturb_observation
+from physgen_ros.eval.noise import noise_rng, perturb_observation
 from physgen_ros.eval.predict import (
     HandCache,
     Prediction,
@@ -65,51 +64,8 @@ from physgen_ros.eval.predict import (
     predict_baseline,
     predict_model,
 )
-from physgen_ros.eval.qualitative import QualitativeRow, pick_spread, render_grid
-from physgen_ros.eval.report import plot_metrics, render_per_object, render_tables
-from physgen_ros.eval.views_report import render_views
-
-
-# -------------------------------------------------------------------------- run
-class _Progress:
-    """``records.partial[.I-of-N].jsonl`` in the output folder: each record as it is made, so
-    a run cut off (a session ends, a machine goes away) resumes where it stopped, and the
-    records of shard runs (``shard=(I, N)``: parallel processes) are reused by the final,
-    unsharded run. The first line of each file is the config; a folder holding another
-    config's records is refused, not mixed."""
-
-    def __init__(self, out: Path, cfg: EvalConfig, shard: tuple[int, int] | None = None) -> None:
-        suffix = "" if shard is None else f".{shard[0]}-of-{shard[1]}"
-        self.path = out / f"records.partial{suffix}.jsonl"
-        self.records: dict[tuple, dict] = {}
-        header = json.dumps({"config": jsonable(cfg.to_dict())})
-        for path in sorted(out.glob("records.partial*.jsonl")):
-            lines = path.read_text().splitlines()
-            if lines and lines[0] != header:
-                raise ValueError(
-                    f"{path} holds the records of another eval config; use a new --out "
-                    "folder or delete that file"
-                )
-            for line in lines[1:]:
-                try:
-                    r = json.loads(line)
-                except json.JSONDecodeError:  # a line cut off by the interruption
-                    continue
-                self.records[(r["sample"], r["method"], r["seed"], r["noise"])] = r
-        text = self.path.read_text() if self.path.exists() else ""
-        self._file = self.path.open("a")
-        if not text:
-            self._file.write(header + "\n")
-        elif not text.endswith("\n"):
-            self._file.write("\n")  # after a cut-off line
-        self._file.flush()
-
-    def append(self, rec: dict) -> None:
-        self._file.write(json.dumps(jsonable(rec)) + "\n")
-        self._file.flush()
-
-    def close(self) -> None:
-        self._file.close()
+from physgen_ros.eval.qualitative import QualitativeRow, pick_spread
+from physgen_ros.eval.records import RecordLog, new_record, write_outputs
 
 
 def _available(
@@ -130,32 +86,6 @@ def _available(
             methods.append(m)
     methods += list(variants)
     return methods + (["baseline"] if "baseline" in cfg.methods else [])
-
-
-def _record(
-    idx: int, meta: dict, b: str, method: str, seed: int, spec: NoiseSpec | None, draw: Any,
-    frames: list[int], angles: list[float],
-) -> dict[str, Any]:
-    """A fresh records.json row (invalid until :func:`_evaluate` fills it)."""
-    return {
-        "sample": idx,
-        "object": meta["object"].get("instance_id"),
-        "grasp": meta.get("grasp_index"),
-        "view": meta.get("view_index"),
-        "occlusion_ratio": float(meta["occlusion_ratio"]),
-        "bin": b,
-        "method": method,
-        "seed": seed,
-        "noise": None if spec is None else spec.name,
-        "noise_draw": draw,
-        "views": 1 + len(frames),
-        "frame_samples": frames,
-        "view_angles_deg": [round(a, 1) for a in angles],
-        "valid": False,
-        "metrics": {},
-        "timings_ms": {},
-        "error": None,
-    }
 
 
 def _predict(
@@ -274,7 +204,7 @@ def run_eval(
     hands = HandCache(reconstructor)
     if shard is not None and not (0 <= shard[0] < shard[1]):
         raise ValueError(f"shard must be (I, N) with 0 ≤ I < N, got {shard}")
-    done = _Progress(out, cfg, shard)  # records of interrupted or shard runs, same config
+    done = RecordLog(out, cfg, shard)  # records of interrupted or shard runs, same config
     if shard is not None:
         rest = [i for i in indices if i not in shown]
         indices, shown = rest[shard[0] :: shard[1]], []
@@ -338,7 +268,7 @@ def run_eval(
                             _predict, method, obs, arrays, meta, seed, cfg, runners, hands,
                             clean_baseline if spec is None else None, frame_obs,
                         )
-                        rec = _record(idx, meta, b, name, seed, spec, draw, frame_idx,
+                        rec = new_record(idx, meta, b, name, seed, spec, draw, frame_idx,
                                       angles[n_views])
                         pred = _evaluate(predict, gt, true_contacts, seed, cfg.metric_kwargs, rec)
                         records.append(rec)
@@ -357,50 +287,9 @@ def run_eval(
     done.close()
     if shard is not None:
         return {"records": records, "files": []}
-    base_methods = methods
-    methods = [view_method(m, n) for m in base_methods for n in cfg.views]
-    results = aggregate([r for r in records if r["noise"] is None], methods, cfg.bin_names)
-    per_object = aggregate_per_object([r for r in records if r["noise"] is None], methods)
-    noisy = [view_method(m, n) for m in base_methods for n in cfg.views
-             if cfg.noise_methods is None or m in cfg.noise_methods]
-    robustness = {
-        spec.name: aggregate([r for r in records if r["noise"] == spec.name], noisy, cfg.bin_names)
-        for spec in cfg.noise
-    }
-    # skipped methods are listed in meta.json and tables.md; results.json holds measured ones
-    files = [out / "results.json", out / "per_object.json", out / "records.json",
-             out / "meta.json", out / "tables.md"]
-    (out / "results.json").write_text(json.dumps(jsonable(results), indent=2))
-    (out / "per_object.json").write_text(json.dumps(jsonable(per_object), indent=2))
-    if robustness:
-        (out / "robustness.json").write_text(json.dumps(jsonable(robustness), indent=2))
-        files.append(out / "robustness.json")
-    (out / "records.json").write_text(json.dumps(jsonable(records), indent=1))
-    (out / "meta.json").write_text(
-        json.dumps(
-            jsonable(
-                {
-                    "config": cfg.to_dict(),
-                    "methods": methods,
-                    "skipped": skipped,
-                    "samples": len(indices),
-                    "bins": cfg.bin_names,
-                    "noise": [n.name for n in cfg.noise],
-                    "qualitative_samples": sorted(rows),
-                }
-            ),
-            indent=2,
-        )
+    results, per_object, robustness, methods, files = write_outputs(
+        out, cfg, methods, records, skipped, len(indices), rows, shown
     )
-    ablation = [m for m in ("ours", "ours_no_guidance", *cfg.variants) if m in methods]
-    (out / "tables.md").write_text(
-        render_tables(results, cfg.bin_names, skipped, cfg, robustness, ablation)
-        + render_views(results, records, cfg)
-        + render_per_object(per_object)
-    )
-    files += plot_metrics(results, cfg.bin_names, out) if methods else []
-    if rows:
-        files.append(render_grid([rows[i] for i in shown], methods, out / "qualitative.png"))
     return {
         "results": results,
         "per_object": per_object,

@@ -50,7 +50,8 @@ from physgen_ros.inference.frames import Observation, PosedFrame, frame_report, 
 from physgen_ros.inference.grasp_frames import FusionConfig, select_grasp_frames
 from physgen_ros.inference.hand_refine import HandPoseRefiner
 from physgen_ros.inference.reconstruction import Reconstruction, principal_pose
-from physgen_ros.inference.sampler import PhysicsTargets, SamplerConfig, sample
+from physgen_ros.inference.sampler import PhysicsTargets, sample
+from physgen_ros.inference.sampler_config import SamplerConfig
 from physgen_ros.models.flow import FlowTransformer
 from physgen_ros.models.precision import autocast, precision_report
 from physgen_ros.models.vae import Decoder, StructureVAE

@@ -54,12 +54,10 @@ import traceback
 from concurrent.futures import CancelledError, ThreadPoolExecutor
 from typing import Any
 
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped, TransformStamped
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.exceptions import InvalidHandle
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.guard_condition import GuardCondition
 from rclpy.lifecycle import Node as LifecycleNode
 from rclpy.lifecycle import State, TransitionCallbackReturn
@@ -79,6 +77,7 @@ from msg_adapters.reconstruction import (
     pose_to_msg,
     prepare_cdr,
 )
+from physgen_ros import resources
 from physgen_ros.inference.observation_builder import IMAGE_KEYS, ObservationBuilder
 from physgen_ros.inference.pipeline import Reconstruction, Reconstructor
 from physgen_ros.inference.sync import StaleInput
@@ -91,10 +90,8 @@ from physgen_ros.nodes.parameters import (
     configure_reconstructor,
     mount_from,
 )
-from physgen_ros.nodes.status import fusion_summary, reconstruction_status
+from physgen_ros.nodes.status import NodeStats, fusion_summary
 from physgen_ros.nodes.unheard import unheard_inputs
-
-LOG_THROTTLE_S = 5.0  # each failure kind reaches the log at most this often
 
 
 class ReconstructionNode(LifecycleNode):
@@ -128,16 +125,7 @@ class ReconstructionNode(LifecycleNode):
         self._unheard_logged: set[tuple[str, str]] = set()
         self._worker = jobs or ThreadPoolExecutor(max_workers=1, thread_name_prefix="reconstruct")
         self._busy = threading.Lock()
-        self._stats_lock = threading.Lock()
-        self._counts = dict.fromkeys((*IMAGE_KEYS, "joint_states", "tactile", "camera_T_root"), 0)
-        self._rate_prev = (dict(self._counts), time.monotonic())
-        self._failures: dict[str, int] = {}
-        self._logged: dict[str, float] = {}  # failure kind → when it was last logged
-        self._last_error = ""
-        self._healthy = True  # the latest request or input conversion succeeded
-        self._successes = 0
-        self._last: Reconstruction | None = None
-        self._last_latency_ms: float | None = None
+        self.stats = NodeStats((*IMAGE_KEYS, "joint_states", "tactile", "camera_T_root"))
         self._precision: dict | None = None  # precision_report, resolved on configure
 
     # ------------------------------------------------------------ lifecycle
@@ -146,7 +134,7 @@ class ReconstructionNode(LifecycleNode):
 
         def load() -> tuple[Reconstructor, dict]:
             rec = self._injected or Reconstructor.from_checkpoint(
-                p["checkpoint"] or _shipped_checkpoint()
+                p["checkpoint"] or str(resources.default_checkpoint())
             )
             configure_reconstructor(rec, p)
             # resolved here, once: ``auto`` runs a torch probe, which must not run on the
@@ -272,27 +260,14 @@ class ReconstructionNode(LifecycleNode):
         """Take every queued input message (oldest first) and hand it to its callback."""
         take_queued(self._inputs, self._fail)
 
-    def _count(self, key: str) -> None:
-        with self._stats_lock:
-            self._counts[key] += 1
-
     def _fail(self, kind: str, message: str) -> str:
-        now = time.monotonic()
-        with self._stats_lock:
-            self._failures[kind] = self._failures.get(kind, 0) + 1
-            self._last_error, self._healthy = f"{kind}: {message}", False
-            # throttled per kind: rclpy's throttle is per call site, so one shared throttle
-            # here let a frequent kind (a bad stream) hide every other reason
-            due = now - self._logged.get(kind, -1e9) >= LOG_THROTTLE_S
-            if due:
-                self._logged[kind] = now
-        if due:
+        if self.stats.fail(kind, message):  # each kind throttled on its own
             self.get_logger().warning(f"{kind}: {message}")
         return message
 
     def _on_input(self, key: str, msg_type: Any, raw: bytes) -> None:
         """Buffer one serialised message of input ``key``; one that cannot be is counted."""
-        self._count(key)
+        self.stats.count(key)
         try:
             self.builder.add(key, Deferred(raw, msg_type))
         except ValueError as exc:
@@ -327,10 +302,7 @@ class ReconstructionNode(LifecycleNode):
                      **{k.removesuffix("_ms"): v for k, v in rec.timings_ms.items()},
                      "publish": (t_end - t_rec) * 1e3}
         split = ", ".join(f"{k} {v:.0f}" for k, v in stages_ms.items())
-        with self._stats_lock:
-            self._last, self._last_latency_ms = rec, latency
-            self._successes += 1
-            self._healthy = True
+        self.stats.succeeded(rec, latency)
         return True, (
             f"reconstructed in {latency:.0f} ms ({split} ms): {len(rec.faces)} faces, "
             f"interpenetration {rec.interpenetration_cm3:.2f} cm³, touch "
@@ -385,19 +357,9 @@ class ReconstructionNode(LifecycleNode):
 
     # ------------------------------------------------------------ diagnostics
     def _diagnostics(self) -> None:
-        now = time.monotonic()
-        with self._stats_lock:
-            counts, failures = dict(self._counts), dict(self._failures)
-            last, latency, error = self._last, self._last_latency_ms, self._last_error
-            healthy, successes = self._healthy, self._successes
-        prev, t_prev = self._rate_prev
-        self._rate_prev = (counts, now)
-        dt = max(now - t_prev, 1e-6)
-        prec = self._precision  # None until configured, and again after cleanup
-        rates = {k: (counts[k] - prev[k]) / dt for k in counts}
-        status = reconstruction_status(
-            f"{self.get_name()}: reconstruction", rates, failures, successes, healthy, error,
-            last, latency, prec, self._unheard(),
+        # precision: None until configured, and again after cleanup
+        status = self.stats.status(
+            f"{self.get_name()}: reconstruction", self._precision, self._unheard()
         )
         msg = DiagnosticArray(status=[status])
         msg.header.stamp = self.get_clock().now().to_msg()
@@ -411,51 +373,3 @@ class ReconstructionNode(LifecycleNode):
         self._stop_poller()  # destroyed while active: no deactivation stopped it
         self._worker.shutdown(wait=True, cancel_futures=True)
         super().destroy_node()
-
-
-def _shipped_checkpoint() -> str:
-    from physgen_ros.resources import default_checkpoint
-
-    return str(default_checkpoint())
-
-
-def main(args: list[str] | None = None) -> None:
-    """Console script ``reconstruction_node``: configure and activate unless autostart=false.
-
-    The executor spins on a background thread; reconstructions run on the main thread.
-    """
-    rclpy.init(args=args)  # returns None on Jazzy: no context manager
-    node = None
-    executor = spin = None
-    jobs = MainThreadJobs()
-    try:
-        node = ReconstructionNode(jobs=jobs)
-        if node.get_parameter("autostart").value:
-            node.trigger_configure()
-            node.trigger_activate()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        spin = threading.Thread(target=_spin, args=(executor,), name="executor", daemon=True)
-        spin.start()
-        jobs.serve(stop=lambda: not spin.is_alive() or not rclpy.ok())
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        jobs.shutdown()
-        if executor is not None:
-            # serve() returns as soon as rclpy.ok() is false, while the executor thread may
-            # still be inside one of the node's callbacks: stop it and let it leave spin()
-            # before the node's handles are destroyed under it
-            executor.shutdown(timeout_sec=5.0)
-            spin.join(timeout=5.0)
-        if node is not None:
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
-
-
-def _spin(executor: SingleThreadedExecutor) -> None:
-    try:
-        executor.spin()
-    except ExternalShutdownException:  # SIGINT / rclpy.shutdown: main() sees spin end
-        pass

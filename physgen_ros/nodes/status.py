@@ -8,11 +8,73 @@ keep the history).
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+import threading
+import time
+from collections.abc import Iterable, Mapping
 
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 
 from physgen_ros.inference.pipeline import Reconstruction
+
+LOG_THROTTLE_S = 5.0  # each failure kind reaches the log at most this often
+
+
+class NodeStats:
+    """What the node counts between statuses, shared by its callbacks, its worker and its
+    diagnostics timer (one lock): messages per input, failures per kind, the last error,
+    the last successful reconstruction and its latency."""
+
+    def __init__(self, inputs: Iterable[str], throttle_s: float = LOG_THROTTLE_S) -> None:
+        self._lock = threading.Lock()
+        self.counts = dict.fromkeys(inputs, 0)
+        self._rate_prev = (dict(self.counts), time.monotonic())
+        self.failures: dict[str, int] = {}
+        self._logged: dict[str, float] = {}  # failure kind → when it was last logged
+        self._throttle_s = throttle_s
+        self.last_error = ""
+        self.healthy = True  # the latest request or input conversion succeeded
+        self.successes = 0
+        self.last: Reconstruction | None = None
+        self.last_latency_ms: float | None = None
+
+    def count(self, key: str) -> None:
+        with self._lock:
+            self.counts[key] += 1
+
+    def fail(self, kind: str, message: str) -> bool:
+        """Count a failure; True when this kind is due in the log. Throttled per kind:
+        rclpy's throttle is per call site, so one shared throttle let a frequent kind (a bad
+        stream) hide every other reason."""
+        now = time.monotonic()
+        with self._lock:
+            self.failures[kind] = self.failures.get(kind, 0) + 1
+            self.last_error, self.healthy = f"{kind}: {message}", False
+            due = now - self._logged.get(kind, -1e9) >= self._throttle_s
+            if due:
+                self._logged[kind] = now
+        return due
+
+    def succeeded(self, rec: Reconstruction, latency_ms: float) -> None:
+        with self._lock:
+            self.last, self.last_latency_ms = rec, latency_ms
+            self.successes += 1
+            self.healthy = True
+
+    def status(
+        self, name: str, precision: Mapping[str, str] | None, unheard: Mapping[str, list[str]]
+    ) -> DiagnosticStatus:
+        """:func:`reconstruction_status` now, with the input rates since the last call."""
+        now = time.monotonic()
+        with self._lock:
+            counts, failures = dict(self.counts), dict(self.failures)
+            last, latency, error = self.last, self.last_latency_ms, self.last_error
+            healthy, successes = self.healthy, self.successes
+        prev, t_prev = self._rate_prev
+        self._rate_prev = (counts, now)
+        dt = max(now - t_prev, 1e-6)
+        rates = {k: (counts[k] - prev[k]) / dt for k in counts}
+        return reconstruction_status(name, rates, failures, successes, healthy, error, last,
+                                     latency, precision, unheard)
 
 
 def reconstruction_status(

@@ -55,12 +55,8 @@ from physgen_ros.inference.physics import (
     time_weighted_mean,
 )
 from physgen_ros.models.checkpoint import load_checkpoint
-from physgen_ros.models.flow import (
-    FlowTransformer,
-    drop_condition,
-    load_image_stream_state,
-    widen_lifted_inputs,
-)
+from physgen_ros.models.flow import FlowTransformer, load_image_stream_state, widen_lifted_inputs
+from physgen_ros.models.flow_condition import drop_condition
 from physgen_ros.models.flow_matching import estimate_x0, flow_loss, training_pair
 from physgen_ros.models.precision import autocast, check_precision
 from physgen_ros.models.vae import StructureVAE
@@ -69,8 +65,9 @@ from physgen_ros.train.distributed import DistInfo
 from physgen_ros.train.flow_config import FlowLossConfig, FlowTrainConfig, load_flow_config
 from physgen_ros.train.flow_data import FlowExamples
 from physgen_ros.train.latents import encode_latents, vae_fingerprint
+from physgen_ros.train.run_folder import STATE_FILE
 from physgen_ros.train.state import load_train_state, seed_everything
-from physgen_ros.train.trainer import STATE_FILE, FitResult, evaluate, fit, run_main
+from physgen_ros.train.trainer import FitResult, evaluate, fit, run_main
 
 # ---------------------------------------------------------------------------- objective
 

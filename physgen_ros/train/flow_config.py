@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from physgen_ros.inference.physics import DEFAULT_TAU
-from physgen_ros.models.flow import P_UNCOND
+from physgen_ros.models.flow_condition import P_UNCOND
 from physgen_ros.models.flow_config import FLOW_PRESETS, FlowConfig, with_ablation
 from physgen_ros.models.flow_matching import SIGMA_MIN, TIME_MEAN, TIME_STD
 from physgen_ros.models.precision import check_precision

@@ -44,9 +44,10 @@ import torch
 from tqdm import tqdm
 
 from physgen_ros.data.storage import DATASET_FILE, ShardedDataset
-from physgen_ros.inference.sampler import SamplerConfig, time_grid
+from physgen_ros.inference.sampler_config import SamplerConfig, time_grid
 from physgen_ros.models.checkpoint import load_checkpoint, read_checkpoint_config
-from physgen_ros.models.flow import FlowCondition, FlowTransformer, guided_velocity, null_condition
+from physgen_ros.models.flow import FlowTransformer, guided_velocity
+from physgen_ros.models.flow_condition import FlowCondition, null_condition
 from physgen_ros.models.precision import autocast, resolve_precision
 from physgen_ros.train.flow import load_vae
 from physgen_ros.train.flow_data import FlowExamples

@@ -14,7 +14,7 @@ import numpy as np
 import torch
 
 from physgen_ros.data.storage import DATASET_FILE, ShardedDataset
-from physgen_ros.inference.sampler import seed_noise
+from physgen_ros.inference.sampler_config import seed_noise
 from physgen_ros.train.latents import metadata_digest, same_encoder
 
 PAIRS_KIND = "reflow_pairs"

@@ -7,13 +7,7 @@ around the model being trained, whose ``forward(batch, generator=...)`` returns
 averaged into the EMA and exported. In eval mode it may switch to a deterministic variant
 and add metrics to ``terms`` (the VAE adds the occupancy IoU).
 
-Output folder ``cfg.out``::
-
-    train_state.pt   the last training state: weights, EMA, AdamW moments, step, RNG states
-    model/           the exported EMA weights (config.json + model.safetensors)
-    log.jsonl        train rows every log_every steps, val rows every val_every steps
-    loss.png         the curves, redrawn at every save
-    experiment.json  the resolved experiment config
+The run folder (its layout, resuming, saving) is ``train/run_folder.py``.
 
 Under ``torchrun`` the objective is wrapped in DistributedDataParallel (gradients averaged
 over ranks), every rank reads its own part of each epoch, and only rank 0 writes files.
@@ -23,7 +17,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import sys
 import time
 from collections.abc import Callable
@@ -37,8 +30,6 @@ from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import DataLoader, Dataset, Subset
 from tqdm import tqdm
 
-from physgen_ros.models.checkpoint import save_checkpoint
-from physgen_ros.models.config_io import to_dict
 from physgen_ros.train.config import DataConfig, OptimConfig, ScheduleConfig
 from physgen_ros.train.distributed import (
     DistInfo,
@@ -49,26 +40,18 @@ from physgen_ros.train.distributed import (
     init_distributed,
     shutdown_distributed,
 )
-from physgen_ros.train.logs import RunLog, plot_curves
+from physgen_ros.train.run_folder import MODEL_DIR, STATE_FILE, open_run, save_run
 from physgen_ros.train.state import (
     EMA,
     StreamSampler,
-    capture_rng,
-    load_train_state,
     lr_at,
     restore_rng,
-    save_train_state,
     step_seed,
 )
 from physgen_ros.train.stop import StopOnSignal, stop_requested, worker_init
 
-STATE_FILE = "train_state.pt"
 # Consecutive steps with a non-finite loss or gradient that are skipped before the run stops.
 MAX_BAD_STEPS = 20
-MODEL_DIR = "model"
-LOG_FILE = "log.jsonl"
-CURVES_FILE = "loss.png"
-EXPERIMENT_FILE = "experiment.json"
 VAL_STREAM = 0x7A1  # step_seed stream of validation batches (ranks use 0, 1, ...)
 
 
@@ -122,18 +105,6 @@ def _param_groups(model: nn.Module, optim: OptimConfig) -> list[dict[str, Any]]:
     if scaled:
         groups.append({"params": scaled, "lr_scale": float(optim.lr_scale)})
     return groups
-
-
-def _check_resumable(state: dict, experiment: dict, path: Path) -> list[str]:
-    """Refuse a state from a different model or seed; return the sections that changed."""
-    old = state.get("experiment", {})
-    for key in ("model", "seed"):
-        if old.get(key) != experiment.get(key):
-            raise ValueError(
-                f"{path} was trained with {key}={old.get(key)!r}, the config now says "
-                f"{experiment.get(key)!r}; use a new out folder or the same {key}"
-            )
-    return sorted(k for k in experiment if old.get(k) != experiment[k])
 
 
 def evaluate(
@@ -194,27 +165,7 @@ def fit(
     rank. Returns the trained model, its EMA copy and the last figures.
     """
     # 1. Output folder, experiment record, and the state to resume from (if any).
-    out = Path(cfg.out)
-    experiment = to_dict(cfg)
-    log = RunLog(out / LOG_FILE)
-    state_path = out / STATE_FILE
-    state = None
-    if state_path.is_file():
-        if not cfg.resume:
-            raise ValueError(
-                f"{state_path} exists; set resume=true to continue it, or use a new out folder"
-            )
-        state = load_train_state(state_path)
-        changed = _check_resumable(state, experiment, state_path)
-        if dist_info.is_main and changed:
-            print(f"resuming {state_path} at step {state['step']}; changed sections: {changed}")
-    if dist_info.is_main:
-        out.mkdir(parents=True, exist_ok=True)
-        (out / EXPERIMENT_FILE).write_text(json.dumps(experiment, indent=2))
-        if state is None:
-            log.clear()
-        else:
-            log.truncate_after(state["step"])
+    out, experiment, log, state = open_run(cfg, dist_info)
 
     # 2. Model, EMA and optimiser, restored when resuming.
     device = dist_info.device
@@ -347,7 +298,8 @@ def fit(
                 stopped_by = stop.received or "signal on another rank"
                 saving = True
             if saving:
-                _save(out, done, model, ema, opt, experiment, last_train, last_val, log, dist_info)
+                save_run(out, done, model, ema, opt, experiment, last_train, last_val, log,
+                         dist_info)
             if stopped_by:
                 if dist_info.is_main:
                     print(f"{stopped_by}: saved {out / STATE_FILE} at step {done}; the same "
@@ -366,7 +318,7 @@ def fit(
 
     # 5. Nothing left to do (resumed at or past the end): make sure the export exists.
     if start >= steps and not (out / MODEL_DIR / "config.json").is_file():
-        _save(out, start, model, ema, opt, experiment, last_train, last_val, log, dist_info)
+        save_run(out, start, model, ema, opt, experiment, last_train, last_val, log, dist_info)
     barrier(dist_info)
     timed = step_times[1:] or step_times  # the first step pays for allocations and warm-up
     return FitResult(
@@ -380,41 +332,6 @@ def fit(
         stopped_by=stopped_by,
     )
 
-
-
-def _save(
-    out: Path,
-    step: int,
-    model: nn.Module,
-    ema: EMA,
-    opt: torch.optim.Optimizer,
-    experiment: dict,
-    train: dict[str, float],
-    val: dict[str, float],
-    log: RunLog,
-    dist_info: DistInfo,
-) -> None:
-    """Rank 0: the training state, the EMA export and the curves (each written atomically)."""
-    if not dist_info.is_main:
-        return
-    save_train_state(
-        out / STATE_FILE,
-        {
-            "step": step,
-            "model": model.state_dict(),
-            "ema": ema.state_dict(),
-            "optimizer": opt.state_dict(),
-            "rng": capture_rng(),
-            "experiment": experiment,
-        },
-    )
-    save_checkpoint(
-        out / MODEL_DIR,
-        ema.model,
-        config=experiment,
-        extra={"step": step, "weights": "ema", "ema_decay": ema.decay, "train": train, "val": val},
-    )
-    plot_curves(log.rows(), out / CURVES_FILE, title=os.path.basename(os.path.abspath(out)))
 
 
 def run_main(

@@ -165,6 +165,18 @@ def test_mesh_split_holds_out_a_fixed_tenth(tmp_path):
         GenerateConfig(kind="grasp", objects=1, views=1, mesh_split="val")
 
 
+def test_a_folder_written_before_mesh_split_resumes(tmp_path):
+    cfg = GenerateConfig(kind="grasp", objects=1, views=1)
+    old = {k: v for k, v in cfg.to_dict().items() if k != "mesh_split"}
+    tmp_path.mkdir(exist_ok=True)
+    (tmp_path / "dataset.json").write_text(json.dumps(old))
+    # shard 1 of 2 holds no object of a one-object set: only the arguments are checked
+    generate(cfg, tmp_path, (1, 2), workers=1, progress=False)
+    with pytest.raises(ValueError, match="different arguments"):
+        generate(GenerateConfig(kind="grasp", objects=1, views=1, seed=3), tmp_path, (1, 2),
+                 workers=1, progress=False)
+
+
 def test_views_whose_footprint_is_under_a_canvas_pixel_are_redrawn():
     # a flat utensil seen edge-on has a sub-pixel footprint no canvas can show; such a view
     # used to stop a whole dataset (fit_sprite raises), now it is redrawn

@@ -6,7 +6,7 @@ import pytest
 
 from physgen_ros.eval.guidance_study import parse_setting, run_study
 from physgen_ros.inference.pipeline import Reconstructor, ReconstructorConfig
-from physgen_ros.inference.sampler import SamplerConfig
+from physgen_ros.inference.sampler_config import SamplerConfig
 from physgen_ros.models.flow import FlowTransformer
 from physgen_ros.models.flow_config import flow_tiny
 from physgen_ros.models.vae import StructureVAE, vae_tiny

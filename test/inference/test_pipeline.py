@@ -14,7 +14,7 @@ from physgen_ros.data.samples import sample_observation
 from physgen_ros.geometry.camera import Intrinsics
 from physgen_ros.inference.hand_refine import HandRefineConfig
 from physgen_ros.inference.pipeline import Observation, Reconstructor, ReconstructorConfig
-from physgen_ros.inference.sampler import SamplerConfig
+from physgen_ros.inference.sampler_config import SamplerConfig
 from physgen_ros.models.flow import FlowTransformer
 from physgen_ros.models.flow_config import flow_tiny
 from physgen_ros.models.vae import StructureVAE, vae_tiny

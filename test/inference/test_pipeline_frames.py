@@ -12,7 +12,7 @@ from physgen_ros.data.samples import sample_observation
 from physgen_ros.geometry.fused import relative_pose
 from physgen_ros.inference.grasp_frames import FusionConfig
 from physgen_ros.inference.pipeline import Reconstructor, ReconstructorConfig
-from physgen_ros.inference.sampler import SamplerConfig
+from physgen_ros.inference.sampler_config import SamplerConfig
 from physgen_ros.models.flow import FlowTransformer
 from physgen_ros.models.flow_config import flow_tiny
 from physgen_ros.models.vae import StructureVAE, vae_tiny

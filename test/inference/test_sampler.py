@@ -7,14 +7,8 @@ import pytest
 import torch
 
 from physgen_ros.geometry.grid import voxel_centers
-from physgen_ros.inference.sampler import (
-    GuidanceConfig,
-    PhysicsTargets,
-    SamplerConfig,
-    physics_energy,
-    sample,
-    time_grid,
-)
+from physgen_ros.inference.sampler import PhysicsTargets, physics_energy, sample
+from physgen_ros.inference.sampler_config import GuidanceConfig, SamplerConfig, time_grid
 from physgen_ros.models.flow import FlowTransformer
 from physgen_ros.models.flow_config import flow_tiny
 from physgen_ros.models.vae import StructureVAE, vae_tiny

@@ -7,15 +7,17 @@ import pytest
 import torch
 
 from physgen_ros.models.flow import (
-    FlowCondition,
     FlowTransformer,
     TimestepEmbedder,
-    cat_conditions,
-    drop_condition,
     guided_velocity,
     load_image_stream_state,
-    null_condition,
     widen_lifted_inputs,
+)
+from physgen_ros.models.flow_condition import (
+    FlowCondition,
+    cat_conditions,
+    drop_condition,
+    null_condition,
 )
 from physgen_ros.models.flow_config import FLOW_PRESETS, FlowConfig, flow_tiny, with_ablation
 from physgen_ros.models.flow_matching import estimate_x0, flow_loss, training_pair

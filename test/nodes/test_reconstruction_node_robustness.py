@@ -135,7 +135,7 @@ class TestBadInput:
     ):
         _, hand, sensors, arrays, meta = sample
         spoil, kind, words = BAD_INPUTS[case]
-        before = ros.node._failures.get(kind, 0)
+        before = ros.node.stats.failures.get(kind, 0)
         t = _next_stamp(ros)
         msgs = ros.sample(arrays, meta, sensors, t)
         spoil(msgs, t, RclpyFactory(), hand)
@@ -217,10 +217,10 @@ def test_fuzz_keeps_the_node_running_and_answering(sample):
         assert wait(lambda: all(f.done() for f in answers)), "the service stopped answering"
         results = [f.result() for f in answers]
         assert all(isinstance(r, Trigger.Response) for r in results)
-        failures = ros.node._failures
-        assert failures.get("internal_error", 0) == 0, ros.node._last_error
+        failures = ros.node.stats.failures
+        assert failures.get("internal_error", 0) == 0, ros.node.stats.last_error
         assert failures.get("bad_input", 0) > 0  # random messages did reach the conversions
-        assert sum(ros.node._counts.values()) > 0.2 * sent
+        assert sum(ros.node.stats.counts.values()) > 0.2 * sent
         # afterwards a valid observation, stamped after every fuzz stamp (the newest group
         # wins), succeeds
         t = 2**30 * S + S

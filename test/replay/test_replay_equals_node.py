@@ -28,7 +28,7 @@ from msg_adapters.bag_layout import TOPICS
 from msg_adapters.factory import stamp_ns
 from physgen_ros.data.bags import BagConfig, sample_to_bag
 from physgen_ros.inference.pipeline import Reconstructor, ReconstructorConfig
-from physgen_ros.inference.sampler import SamplerConfig
+from physgen_ros.inference.sampler_config import SamplerConfig
 from physgen_ros.models.flow import FlowTransformer
 from physgen_ros.models.flow_config import flow_tiny
 from physgen_ros.models.vae import StructureVAE, vae_tiny

@@ -11,7 +11,8 @@ from physgen_ros.data.storage import ShardedDataset, shard_paths, write_shard
 from physgen_ros.geometry.camera import Intrinsics
 from physgen_ros.geometry.grid import GridPlacement
 from physgen_ros.geometry.lifted import lifted_evidence
-from physgen_ros.inference.sampler import GuidanceConfig, SamplerConfig, sample
+from physgen_ros.inference.sampler import sample
+from physgen_ros.inference.sampler_config import GuidanceConfig, SamplerConfig
 from physgen_ros.models.checkpoint import load_checkpoint, save_checkpoint
 from physgen_ros.models.flow_matching import training_pair
 from physgen_ros.models.precision import autocast, resolve_precision

@@ -1,0 +1,146 @@
+"""The per-sample rows of an evaluation and the files it writes: ``records.partial*.jsonl``
+while it runs (:class:`RecordLog`, so a run cut off resumes), then ``results.json``,
+``per_object.json``, ``robustness.json``, ``records.json``, ``meta.json``, ``tables.md``, the
+plots and the qualitative sheet (:func:`write_outputs`). The protocol that makes the rows is
+``eval/protocol.py``.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+from physgen_ros.eval.aggregate import aggregate, aggregate_per_object, jsonable
+from physgen_ros.eval.config import EvalConfig, view_method
+from physgen_ros.eval.noise import NoiseSpec
+from physgen_ros.eval.qualitative import QualitativeRow, render_grid
+from physgen_ros.eval.report import plot_metrics, render_per_object, render_tables
+from physgen_ros.eval.views_report import render_views
+
+
+class RecordLog:
+    """``records.partial[.I-of-N].jsonl`` in the output folder: each record as it is made, so
+    a run cut off (a session ends, a machine goes away) resumes where it stopped, and the
+    records of shard runs (``shard=(I, N)``: parallel processes) are reused by the final,
+    unsharded run. The first line of each file is the config; a folder holding another
+    config's records is refused, not mixed."""
+
+    def __init__(self, out: Path, cfg: EvalConfig, shard: tuple[int, int] | None = None) -> None:
+        suffix = "" if shard is None else f".{shard[0]}-of-{shard[1]}"
+        self.path = out / f"records.partial{suffix}.jsonl"
+        self.records: dict[tuple, dict] = {}
+        header = json.dumps({"config": jsonable(cfg.to_dict())})
+        for path in sorted(out.glob("records.partial*.jsonl")):
+            lines = path.read_text().splitlines()
+            if lines and lines[0] != header:
+                raise ValueError(
+                    f"{path} holds the records of another eval config; use a new --out "
+                    "folder or delete that file"
+                )
+            for line in lines[1:]:
+                try:
+                    r = json.loads(line)
+                except json.JSONDecodeError:  # a line cut off by the interruption
+                    continue
+                self.records[(r["sample"], r["method"], r["seed"], r["noise"])] = r
+        text = self.path.read_text() if self.path.exists() else ""
+        self._file = self.path.open("a")
+        if not text:
+            self._file.write(header + "\n")
+        elif not text.endswith("\n"):
+            self._file.write("\n")  # after a cut-off line
+        self._file.flush()
+
+    def append(self, rec: dict) -> None:
+        self._file.write(json.dumps(jsonable(rec)) + "\n")
+        self._file.flush()
+
+    def close(self) -> None:
+        self._file.close()
+
+
+def new_record(
+    idx: int, meta: dict, b: str, method: str, seed: int, spec: NoiseSpec | None, draw: Any,
+    frames: list[int], angles: list[float],
+) -> dict[str, Any]:
+    """A fresh records.json row (invalid until ``protocol._evaluate`` fills it)."""
+    return {
+        "sample": idx,
+        "object": meta["object"].get("instance_id"),
+        "grasp": meta.get("grasp_index"),
+        "view": meta.get("view_index"),
+        "occlusion_ratio": float(meta["occlusion_ratio"]),
+        "bin": b,
+        "method": method,
+        "seed": seed,
+        "noise": None if spec is None else spec.name,
+        "noise_draw": draw,
+        "views": 1 + len(frames),
+        "frame_samples": frames,
+        "view_angles_deg": [round(a, 1) for a in angles],
+        "valid": False,
+        "metrics": {},
+        "timings_ms": {},
+        "error": None,
+    }
+
+
+def write_outputs(
+    out: Path,
+    cfg: EvalConfig,
+    methods: list[str],
+    records: list[dict],
+    skipped: dict[str, str],
+    samples: int,
+    rows: dict[int, QualitativeRow],
+    shown: list[int],
+) -> tuple[dict, dict, dict, list[str], list[Path]]:
+    """Aggregate ``records`` of ``methods`` (each run at every ``cfg.views``) and write the
+    run's files into ``out``; return (results, per_object, robustness, the method@views
+    names, the files written)."""
+    base_methods = methods
+    methods = [view_method(m, n) for m in base_methods for n in cfg.views]
+    results = aggregate([r for r in records if r["noise"] is None], methods, cfg.bin_names)
+    per_object = aggregate_per_object([r for r in records if r["noise"] is None], methods)
+    noisy = [view_method(m, n) for m in base_methods for n in cfg.views
+             if cfg.noise_methods is None or m in cfg.noise_methods]
+    robustness = {
+        spec.name: aggregate([r for r in records if r["noise"] == spec.name], noisy, cfg.bin_names)
+        for spec in cfg.noise
+    }
+    # skipped methods are listed in meta.json and tables.md; results.json holds measured ones
+    files = [out / "results.json", out / "per_object.json", out / "records.json",
+             out / "meta.json", out / "tables.md"]
+    (out / "results.json").write_text(json.dumps(jsonable(results), indent=2))
+    (out / "per_object.json").write_text(json.dumps(jsonable(per_object), indent=2))
+    if robustness:
+        (out / "robustness.json").write_text(json.dumps(jsonable(robustness), indent=2))
+        files.append(out / "robustness.json")
+    (out / "records.json").write_text(json.dumps(jsonable(records), indent=1))
+    (out / "meta.json").write_text(
+        json.dumps(
+            jsonable(
+                {
+                    "config": cfg.to_dict(),
+                    "methods": methods,
+                    "skipped": skipped,
+                    "samples": samples,
+                    "bins": cfg.bin_names,
+                    "noise": [n.name for n in cfg.noise],
+                    "qualitative_samples": sorted(rows),
+                }
+            ),
+            indent=2,
+        )
+    )
+    ablation = [m for m in ("ours", "ours_no_guidance", *cfg.variants) if m in methods]
+    (out / "tables.md").write_text(
+        render_tables(results, cfg.bin_names, skipped, cfg, robustness, ablation)
+        + render_views(results, records, cfg)
+        + render_per_object(per_object)
+    )
+    files += plot_metrics(results, cfg.bin_names, out) if methods else []
+    if rows:
+        files.append(render_grid([rows[i] for i in shown], methods, out / "qualitative.png"))
+    return results, per_object, robustness, methods, files
