@@ -16,8 +16,8 @@ k: 1
 # Ablations (Table 4 analogue): method name → Stage A folder (`physgen train ship`), each
 # evaluated like `ours`; a folder that does not exist is skipped and listed in meta.json.
 # All six are finetuned from the same pretrained model with the same 400-step recipe
-# (docs/training.md); `full_400` is the equal-budget control the ablations compare against
-# (the shipped `ours` finetuned 2100 steps).
+# (docs/history/training_log.md, "Ablation variants"); `full_400` is the equal-budget
+# control the ablations compare against (the shipped `ours` finetuned 2100 steps).
 variants:
   full_400: runs/stage_a_s400_full
   vision_only: runs/stage_a_s400_vision_only

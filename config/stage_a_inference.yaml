@@ -11,8 +11,8 @@ sampler:
                          # 0.0202 / 0.0192 / 0.0177 / 0.0175 and interpenetration 5.04 / 3.58 /
                          # 2.36 / 1.60 cm³ at CFG 7 / 5 / 3 / 2; then paired on the 40 views of
                          # config/eval_ours.yaml against 5.0: CD 0.0206 -> 0.0162*, Voxel-IoU
-                         # 0.270 -> 0.295*, interpenetration 1.85 -> 1.38 (docs/results.md,
-                         # "CFG 2: the shipped inference default"). Below 2 not tried. Inside
+                         # 0.270 -> 0.295*, interpenetration 1.85 -> 1.38 (CHANGELOG.md,
+                         # 0.9.1; docs/results/v0.9.1_cfg2/). Below 2 not tried. Inside
                          # cfg_interval, as TRELLIS.
   cfg_interval: [0.5, 1.0]
   precision: auto        # bf16 only where measured faster on this CPU (models/precision.py)
@@ -20,16 +20,18 @@ sampler:
     enabled: true
     lambda_ni: 30.0      # re-tuned on the lifted model (issue 14): λ_NI 30 and
                          # start_step 6 on 6 grasp_val views (seed-1 objects, never the test
-                         # views; docs/training.md), then paired on the 40 views of
-                         # config/eval_ours.yaml against λ_NI 10 / start 10: interpenetration
-                         # 2.75 → 0.93 cm³, contact residual 3.10 → 2.28 mm, Voxel-IoU +0.010,
-                         # CD −0.0003 (docs/results.md, "the guidance re-tuned on the lifted
-                         # model"). Before it 10, raised from 1 on the stage-1 model
-                         # (interpenetration −35 % on the 40 views).
+                         # views; docs/history/training_log.md, "re-tuned on the lifted
+                         # model"), then paired on the 40 views of config/eval_ours.yaml
+                         # against λ_NI 10 / start 10: interpenetration 2.75 → 0.93 cm³,
+                         # contact residual 3.10 → 2.28 mm, Voxel-IoU +0.010, CD −0.0003
+                         # (CHANGELOG.md, 0.4.1; docs/results/v0.4.1_guidance/).
+                         # Before it 10, raised from 1 on the stage-1 model (interpenetration
+                         # −35 % on the 40 views).
                          # The direction of g is normalised, so only λ_NI : λ_C matters here.
     lambda_c: 1.0
     beta: 0.5
-    eta: 0.1             # tuned on 5 held-out grasps (runs/guidance_study2.json, docs/training.md):
+    eta: 0.1             # tuned on 5 held-out grasps (runs/guidance_study2.json;
+                         # docs/history/training_log.md, "Inference defaults"):
     rho: 0.5             # eta 0.01 / rho 0.1 barely moved the energy (0.196 → 0.148)
     start_step: 6        # early estimates are too noisy to steer (supplementary); 10 before
                          # the lifted re-tune. On the 6 views, interpenetration 7.56 cm³ →
@@ -42,8 +44,8 @@ sampler:
                          # shipped distilled decoder (guidance_decoder/, ~13.5 GFLOP a fresh
                          # gradient against ~43 through the VAE's); the mesh still comes from
                          # the VAE. Paired on the 40 views against `full` with the model then
-                         # shipped (runs/study_cost, docs/results.md "900 more steps and the
-                         # distilled guidance decoder"): CD -0.00004 ± 0.0002, Voxel-IoU
+                         # shipped (runs/study_cost, docs/results/v0.7.0/cost_study.md;
+                         # CHANGELOG.md, 0.7.0): CD -0.00004 ± 0.0002, Voxel-IoU
                          # +0.0009 ± 0.0023 (not beyond the noise), contact residual 2.07 ->
                          # 2.32 mm (beyond it). `full` is the paper's.
     select: early        # for issue 15's K = 4 cost: best-of-K ranks the first guidance

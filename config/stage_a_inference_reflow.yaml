@@ -2,9 +2,10 @@
 # Euler steps of one transformer call each (cfg_strength 0: the teacher's CFG is in the
 # student), physics guidance over the short schedule, then the final contact correction
 # (inference/sampler.py, beyond the paper). Tuned on the 16 grasp_val views 0,6,...,90 only
-# (docs/training.md, "the final contact correction"; eval/guidance_study.py), never on the
-# test views: η 0.1 → 0.2 (a larger guidance step: interpenetration), the contact projection
-# off (the correction holds L_C; it saves a backward pass a gradient), 3 correction steps.
+# (docs/history/training_log.md, "The final contact correction"; eval/guidance_study.py),
+# never on the test views: η 0.1 → 0.2 (a larger guidance step: interpenetration), the
+# contact projection off (the correction holds L_C; it saves a backward pass a gradient),
+# 3 correction steps.
 # The student of the CFG-2 teacher on those views: CD 0.0174 → 0.0162, contact residual
 # 4.13 → 2.01 mm, interpenetration 0.69 → 0.61 cm³ (the first student defaults: η 0.1,
 # projection on, no correction).

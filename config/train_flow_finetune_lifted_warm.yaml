@@ -1,8 +1,8 @@
 # Issue 14: the lifted stream added to the SHIPPED flow model and finetuned on grasp
-# scenes, one session at a time (scripts/run_session.sh; docs/STATUS.md). The lifted stream is
-# zero-initialised (models/flow.py), so at step 0 this model computes exactly what the shipped
-# one does (its fm on this validation set is the yardstick). Why not the from-scratch lifted
-# pretraining of config/train_flow_pretrain_lifted.yaml: its ~15 h of one core only pay off
+# scenes, one session at a time (scripts/run_session.sh; docs/DEVELOPING.md). The lifted
+# stream is zero-initialised (models/flow.py), so at step 0 this model computes exactly what
+# the shipped one does (its fm on this validation set is the yardstick). Why not the
+# from-scratch lifted pretraining of config/train_flow_pretrain_lifted.yaml: its ~15 h of one core only pay off
 # when data and runs survive between sessions, and in six of the first seven they did not; a
 # warm start that ships when it beats the shipped model carries the run forward through git.
 #   1. latents: physgen train encode --config config/train_flow_finetune_lifted_warm.yaml
@@ -38,8 +38,9 @@ optim:
   grad_clip: 1.0
   ema_decay: 0.999
 schedule:
-  steps: 2000         # set per session (STATUS); the last piece stopped at 1750 of 2000 and
-                      # shipped (2.3-2.6 s a step, one thread beside the reflow run)
+  steps: 2000         # set per session (docs/DEVELOPING.md); the last piece stopped at
+                      # 1750 of 2000 and shipped (2.3-2.6 s a step, one thread beside the
+                      # reflow run)
   warmup: 100
   decay: cosine
   min_lr_ratio: 0.1

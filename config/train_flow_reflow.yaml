@@ -3,7 +3,7 @@
 # physics guidance) maps a noise ε to a sample; the student, started from the teacher, is
 # trained on the straight line between the two, so a few Euler steps of one transformer call
 # each (no unconditional call: the teacher's CFG is in its samples) follow it. Physics
-# guidance still acts on the student at inference. Figures and the plan: docs/STATUS.md.
+# guidance still acts on the student at inference. Figures and the plan: docs/DEVELOPING.md.
 #   1. pairs (resumable; ~1 core-hour for 8 views x 300 objects):
 #      OMP_NUM_THREADS=1 nice -n 5 physgen train reflow-pairs --config config/train_flow_reflow.yaml \
 #        --flow physgen_ros/weights/stage_a/flow --inference config/stage_a_inference.yaml

@@ -5,7 +5,7 @@
 #   OMP_NUM_THREADS=1 nice -n 5 physgen train distill --config config/train_guidance_decoder.yaml
 #   (the same command resumes; SIGTERM saves the step in flight)
 # Then: physgen train ship ... --guidance-decoder runs/guidance_decoder/model, and the paired
-# evaluation of guidance.decoder: distilled against full (docs/STATUS.md) decides.
+# evaluation of guidance.decoder: distilled against full (docs/DEVELOPING.md) decides.
 out: runs/guidance_decoder_next   # the next piece, after the shipped one
 seed: 0
 device: auto

@@ -1,11 +1,12 @@
 # Structure-VAE `small`, stage 2: the decoder alone, on posterior means (encoder frozen).
 #   physgen train vae --config config/train_vae_small_decoder.yaml [section.key=value ...]
-# Why (docs/training.md, "Decoder stage"): the jointly trained VAE (config/train_vae_small.yaml)
-# kept its posterior σ ≈ 0.95 against latent means of std 0.1–0.6, so its decoder learnt
-# to decode noisy latents and decoded the noiseless mean — what the flow model is trained on
-# and generates — 0.3 voxel too fat. Freezing the encoder keeps the latent space, so the
-# latent folders and flow models made on `init_from` stay valid (their check is the encoder's
-# sha256). Re-running the same command resumes from <out>/train_state.pt.
+# Why (docs/history/training_log.md, "stage 2: the decoder on posterior means"): the jointly
+# trained VAE (config/train_vae_small.yaml) kept its posterior σ ≈ 0.95 against latent means
+# of std 0.1–0.6, so its decoder learnt to decode noisy latents and decoded the noiseless
+# mean — what the flow model is trained on and generates — 0.3 voxel too fat. Freezing the
+# encoder keeps the latent space, so the latent folders and flow models made on `init_from`
+# stay valid (their check is the encoder's sha256). Re-running the same command resumes from
+# <out>/train_state.pt.
 out: runs/vae_small_decoder
 init_from: runs/vae_small/model
 train_parts: decoder

@@ -1,9 +1,9 @@
 #!/usr/bin/env bash
-# End of a session's run (issue 14; docs/STATUS.md): the candidate against the teacher.
-# The shipped flow model is the reflow student; a finetuning candidate is a
+# End of a session's run (issue 14; docs/DEVELOPING.md, "Shipping"): the candidate against
+# the teacher. The shipped flow model is the reflow student; a finetuning candidate is a
 # new *teacher* (CFG 2, 25 steps), so it is compared with the teacher it started from
 # (runs/teacher_flow, scripts/teacher_flow.sh; its Stage A folder runs/stage_a_teacher), and
-# shipping it means a new student (docs/training.md, "a student of the CFG-2 teacher").
+# shipping it means a new student (docs/DEVELOPING.md, "The teacher and the reflow student").
 # usage: scripts/eval_candidate.sh [FLOW_RUN]   (default runs/flow_finetune_lifted_warm)
 #   1. stops the trainer (SIGTERM: it saves the step in flight and exports its EMA weights);
 #   2. assembles the candidate Stage A folder runs/stage_a_candidate (the shipped VAE and
@@ -38,14 +38,14 @@ rm -rf runs/stage_a_candidate
 GUIDE=${GUIDE:-$SHIPPED/guidance_decoder}
 physgen train ship --vae $SHIPPED/vae --flow "$RUN/model" --out runs/stage_a_candidate \
   --inference config/stage_a_inference.yaml ${GUIDE:+--guidance-decoder "$GUIDE"} \
-  > runs/ship_candidate.log 2>&1 || {
+  --version 0.0.0-candidate > runs/ship_candidate.log 2>&1 || {
   log "ship failed: runs/ship_candidate.log"; exit 1; }
 
 scripts/teacher_flow.sh || { log "no teacher flow model"; exit 1; }
 TEACHER=runs/stage_a_teacher
 [ -f $TEACHER/stage_a.json ] || physgen train ship --vae $SHIPPED/vae --flow runs/teacher_flow \
   --out $TEACHER --inference config/stage_a_inference.yaml --guidance-decoder "$GUIDE" \
-  > runs/ship_teacher.log 2>&1 || { log "ship failed: runs/ship_teacher.log"; exit 1; }
+  --version 0.9.1 > runs/ship_teacher.log 2>&1 || { log "ship failed: runs/ship_teacher.log"; exit 1; }
 for who in shipped candidate; do  # "shipped": the teacher (above)
   flow=runs/teacher_flow; [ $who = candidate ] && flow=runs/stage_a_candidate/flow
   physgen train flow-val --config $CFG --flow $flow > runs/flow_val_$who.json 2> runs/flow_val_$who.log &

@@ -11,7 +11,7 @@
 # 3. once the grasp set is complete and pretraining has finished: the grasp latents, then
 #    finetuning (config/train_flow_finetune_lifted.yaml, resumes from its out folder);
 # 4. the Stage A folder runs/stage_a_lifted (not yet the shipped one: that follows the
-#    guidance re-tune and the evaluation, docs/STATUS.md).
+#    guidance re-tune and the evaluation, docs/DEVELOPING.md).
 # A trainer stopped by a signal exits 143 (train/trainer.py, StopOnSignal): not finished.
 set -u
 cd "$(dirname "$0")/.."; source .venv/bin/activate
@@ -71,5 +71,5 @@ rc=$?
 
 # 4. the Stage A folder
 physgen train ship --vae physgen_ros/weights/stage_a/vae --flow runs/flow_finetune_lifted/model \
-  --out runs/stage_a_lifted --inference config/stage_a_inference.yaml
+  --out runs/stage_a_lifted --inference config/stage_a_inference.yaml --version 0.0.0-lifted
 log "done: runs/stage_a_lifted"

@@ -6,8 +6,9 @@
 # on one core), 3. the student (config/train_flow_reflow.yaml, init_from the shipped flow;
 # resumes; a SIGTERM saves the step in flight). Then ship the student with
 # config/stage_a_inference_reflow.yaml into a folder of its own and pair it on the 40 views
-# (STATUS "Next steps"). Pairs belong to one teacher: a newly shipped flow model makes
-# `reflow-pairs` refuse the old folder (move it away, or name another in the config).
+# (docs/DEVELOPING.md, "The teacher and the reflow student"). Pairs belong to one teacher:
+# a newly shipped flow model makes `reflow-pairs` refuse the old folder (move it away, or
+# name another in the config).
 set -u
 cd "$(dirname "$0")/.."; source .venv/bin/activate
 export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1}

@@ -8,7 +8,7 @@
 #   2. finetunes the shipped flow model with the lifted stream added (zero-initialised, so the
 #      starting point is exactly the shipped model; config/train_flow_finetune_lifted_warm.yaml)
 #      on the grasp shards on disk, resuming its own run when it is still there;
-#   3. and, once stopped, is evaluated against the shipped model (docs/STATUS.md): shipping it
+#   3. and, once stopped, is evaluated against the shipped model (docs/DEVELOPING.md): shipping it
 #      when it is better is what carries the run into the next session, through git.
 # usage: SHARDS="0 1" nohup scripts/run_session.sh > runs/run_session.log 2>&1 &
 #   SHARDS: the eighths of grasp_train_s6 to make this session (one generator per shard

@@ -36,7 +36,8 @@ fi
 
 # name: sampler fields (JSON) replacing config/stage_a_inference.yaml's. The guidance starts
 # at the same fraction of the schedule as the defaults' (start 6 of 25).
-# heun6_distilled_i2 (3 fresh gradients) is the one the ≤ 100 GFLOP budget allows (STATUS)
+# heun6_distilled_i2 (3 fresh gradients) is the one the ≤ 100 GFLOP budget allows
+# (docs/history/status_log.md, "Next steps, in order")
 declare -A PATCH=(
   [reference]='{}'   # the shipped defaults, whatever they are
   [euler25_distilled]='{"guidance": {"decoder": "distilled"}}'
@@ -70,7 +71,8 @@ for key, value in patch.items():
 yaml.safe_dump(cfg, open(out, "w"))
 PY
   physgen train ship --vae $STAGE/vae --flow ${FLOW:-$STAGE/flow} --out $OUT/stage_a_$name \
-    --inference $OUT/$name.yaml --guidance-decoder ${GUIDE:-runs/guidance_decoder_next/model} > /dev/null || exit 1
+    --inference $OUT/$name.yaml --guidance-decoder ${GUIDE:-runs/guidance_decoder_next/model} \
+    --version 0.0.0-study > /dev/null || exit 1
   physgen eval --config config/eval_ours.yaml --checkpoint $OUT/stage_a_$name \
     --out $OUT/eval_$name > $OUT/eval_$name.log 2>&1 || { log "eval $name failed"; exit 1; }
   physgen bench stage-a --checkpoint $OUT/stage_a_$name --repeats 1 > $OUT/bench_$name.json \

@@ -36,4 +36,5 @@ def blob_reconstructor(seed: int) -> Reconstructor:
         hand,
         load_sensor_file(hand.description.sensors_path()),  # tactile input (bags)
         ReconstructorConfig(sampler=sampler),
+        version="0.0.0-test",  # reaches every result (pose.json, the node's reply)
     )

@@ -145,7 +145,8 @@ def bench_node(
     service answered), ``offline_ms_median`` / ``offline_ms`` / ``trigger_over_offline`` (the
     same reconstruction without ROS, before and after the node),
     ``idle_cpu_percent`` (of one core, over ``idle_s`` of streaming inputs),
-    ``peak_rss_mb``, ``faces`` (of the last mesh), ``node_exit_code`` (after SIGINT),
+    ``peak_rss_mb``, ``faces`` (of the last mesh), ``last_reply`` (the last Trigger answer),
+    ``node_exit_code`` (after SIGINT),
     ``node_log_tail`` (the end of the node's output when that code is not 0, else empty),
     ``model`` (which checkpoint, or the tiny untrained fallback), ``steps`` (None: the
     node's default), ``node_input_rates_hz`` (as the node counted them while idle), plus
@@ -295,6 +296,7 @@ def bench_node(
         "node_input_rates_hz": rates,
         "peak_rss_mb": round(peak_rss, 1),
         "faces": faces,
+        "last_reply": answer.message,  # the Trigger's answer: model version, stages, views
         "image": f"{arrays['rgb'].shape[1]}x{arrays['rgb'].shape[0]}",
         "node_process": "subprocess (reconstruction_node console script)",
         "node_exit_code": exit_code,  # after SIGINT: 0 is a clean shutdown

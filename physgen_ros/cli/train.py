@@ -13,12 +13,12 @@ def _cmd_train(args: argparse.Namespace) -> int:
         from physgen_ros.train.config import read_config_file
         from physgen_ros.train.ship import assemble_stage_a
 
-        if not (args.vae and args.flow and args.out):
-            raise ValueError("physgen train ship needs --vae, --flow and --out")
+        if not (args.vae and args.flow and args.out and args.version):
+            raise ValueError("physgen train ship needs --vae, --flow, --out and --version")
         inference = read_config_file(args.inference) if args.inference else None
         result = assemble_stage_a(args.vae, args.flow, args.out, inference=inference,
-                                  guidance_decoder=args.guidance_decoder)
-        print(json.dumps({"out": args.out, "hand": result["hand"]}))
+                                  guidance_decoder=args.guidance_decoder, version=args.version)
+        print(json.dumps({"out": args.out, "hand": result["hand"], "version": args.version}))
         return 0
     if args.what == "vae-iou":
         from physgen_ros.train.vae_report import main as vae_iou
@@ -112,6 +112,9 @@ def add_train(sub: argparse._SubParsersAction) -> None:
     train.add_argument(
         "--inference", help="ship: inference defaults (config/stage_a_inference.yaml); "
         "reflow-pairs: the teacher's sampler (its `sampler:` section)"
+    )
+    train.add_argument(
+        "--version", help="ship: the model's version, MAJOR.MINOR.PATCH (CHANGELOG.md)"
     )
     train.add_argument(
         "--guidance-decoder", help="ship: a distilled guidance decoder (physgen train distill)"

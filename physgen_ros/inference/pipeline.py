@@ -49,7 +49,7 @@ from physgen_ros.inference.frame_alignment import aligned_pose
 from physgen_ros.inference.frames import Observation, PosedFrame, frame_report, pose_frame
 from physgen_ros.inference.grasp_frames import FusionConfig, select_grasp_frames
 from physgen_ros.inference.hand_refine import HandPoseRefiner
-from physgen_ros.inference.reconstruction import Reconstruction, principal_pose
+from physgen_ros.inference.reconstruction import UNVERSIONED, Reconstruction, principal_pose
 from physgen_ros.inference.sampler import PhysicsTargets, sample
 from physgen_ros.inference.sampler_config import SamplerConfig
 from physgen_ros.models.flow import FlowTransformer
@@ -92,7 +92,9 @@ class Reconstructor:
         sensors: HandSensors | None,
         cfg: ReconstructorConfig | None = None,
         guide: Decoder | None = None,
+        version: str = UNVERSIONED,
     ) -> None:
+        self.version = version  # the folder's (stage_a.json), stamped on every result
         self.vae, self.flow = vae.eval(), flow.eval()
         self.guide = None if guide is None else guide.eval()  # the distilled guidance decoder
         for p in (*vae.parameters(), *flow.parameters(),
@@ -109,9 +111,10 @@ class Reconstructor:
     @classmethod
     def from_checkpoint(cls, path: str | Path, **overrides: Any) -> Reconstructor:
         """Load a Stage A folder: ``vae/`` and ``flow/`` checkpoints (the one loader) and
-        ``stage_a.json`` naming the hand and the inference defaults the model was tuned with
-        (``sampler``, ``k``, ``seed``; see ``train/ship.py``), and ``guidance_decoder/`` where
-        the folder has one; ``overrides`` replace ReconstructorConfig fields."""
+        ``stage_a.json`` naming the model's version, the hand and the inference defaults the
+        model was tuned with (``sampler``, ``k``, ``seed``; see ``train/ship.py``), and
+        ``guidance_decoder/`` where the folder has one; ``overrides`` replace
+        ReconstructorConfig fields."""
         import json
 
         from physgen_ros.models.checkpoint import load_checkpoint
@@ -143,7 +146,7 @@ class Reconstructor:
         elif cfg.sampler.guidance.decoder == "distilled":
             raise ValueError(f"{meta_path}: guidance.decoder is 'distilled' but {path} has no "
                              "guidance_decoder/")
-        return cls(vae, flow, hand, sensors, cfg, guide)
+        return cls(vae, flow, hand, sensors, cfg, guide, str(meta.get("version", UNVERSIONED)))
 
     # -------------------------------------------------------------- pipeline
     def pose_frames(
@@ -330,4 +333,5 @@ class Reconstructor:
             lifted=None if lifted is None else lifted.astype(np.uint8),
             precision=precision_report(sampler.precision),
             frames=tuple(report),
+            model_version=self.version,
         )

@@ -15,6 +15,10 @@ import trimesh
 
 from physgen_ros.geometry.grid import GridPlacement
 
+# the version of a model that no shipped folder names (tests' small models, folders shipped
+# before versions were recorded)
+UNVERSIONED = "unversioned"
+
 
 @dataclass(frozen=True, eq=False)
 class Reconstruction:
@@ -45,6 +49,8 @@ class Reconstruction:
     # the frames of the grasp this reconstruction fused (the reference first): stamp, whether
     # it was fused, why not, its viewpoint's angle from the reference's (frames.frame_report)
     frames: tuple[dict, ...] = ()
+    # the version of the Stage A folder that made it (its stage_a.json; CHANGELOG.md)
+    model_version: str = UNVERSIONED
 
     @property
     def views(self) -> int:
@@ -62,6 +68,7 @@ class Reconstruction:
     def pose_dict(self) -> dict:
         """JSON form of the pose and the physical residuals."""
         return {
+            "model_version": self.model_version,
             "frame_id": self.frame_id,
             "stamp_ns": self.stamp_ns,
             "position_m": self.position.tolist(),

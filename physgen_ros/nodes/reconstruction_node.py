@@ -42,7 +42,7 @@ input flowing during a long request. Not rclpy's MultiThreadedExecutor: in Jazzy
 re-submits every handler that sits in its thread pool's queue each time the wait set wakes, so
 at 100 Hz inputs the queue and its bookkeeping grow until the node spends a whole core to take
 under one message per second per input (measured: 101 % CPU, 0.7 Hz, joint_states 0.8 s
-stale; see docs/STATUS.md).
+stale; docs/DEVELOPING.md, "Traps").
 """
 
 from __future__ import annotations
@@ -161,7 +161,8 @@ class ReconstructionNode(LifecycleNode):
         self.pose_pub = self.create_publisher(PoseStamped, "~/object_pose", 1)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.get_logger().info(
-            f"configured: hand {rec.hand.name}, {sampler.steps} steps, k={rec.cfg.k}"
+            f"configured: model {rec.version}, hand {rec.hand.name}, {sampler.steps} steps, "
+            f"k={rec.cfg.k}"
         )
         return TransitionCallbackReturn.SUCCESS
 
@@ -304,7 +305,8 @@ class ReconstructionNode(LifecycleNode):
         split = ", ".join(f"{k} {v:.0f}" for k, v in stages_ms.items())
         self.stats.succeeded(rec, latency)
         return True, (
-            f"reconstructed in {latency:.0f} ms ({split} ms): {len(rec.faces)} faces, "
+            f"model {rec.model_version}: reconstructed in {latency:.0f} ms ({split} ms): "
+            f"{len(rec.faces)} faces, "
             f"interpenetration {rec.interpenetration_cm3:.2f} cm³, touch "
             f"{'on' if rec.used_touch else 'off'}, {fusion_summary(rec, unusable)}"
         )

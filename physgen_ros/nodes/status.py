@@ -111,6 +111,7 @@ def reconstruction_status(
         values["precision"] = f"{p['resolved']} ({p['requested']}: {p['reason']})"
     if last is not None:
         values.update(
+            last_model_version=last.model_version,
             last_latency_ms=f"{latency_ms:.0f}",
             last_energies=str([round(e, 5) for e in last.energies]),
             last_interpenetration_cm3=f"{last.interpenetration_cm3:.3f}",

@@ -9,7 +9,7 @@ unit RMS before the update). A decoder ~3× smaller, trained to imitate the froz
 latents the guidance meets, makes each gradient ~3× cheaper; the final mesh still comes from
 the full decoder. Beyond the paper (it guides through the VAE decoder itself): the paper's
 path stays the default (``GuidanceConfig.decoder = "full"``) until a paired evaluation
-shows the distilled one costs no quality (docs/STATUS.md).
+shows the distilled one costs no quality (docs/DEVELOPING.md, "The distilled guidance decoder").
 
 What it learns. Inputs: posterior-mean latents of the training sets (the latent folders the
 flow model trains on) plus Gaussian noise of a random scale σ ~ U(0, ``noise_std``) times

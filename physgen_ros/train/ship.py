@@ -2,8 +2,8 @@
 
 Layout::
 
-    OUT/stage_a.json   {"hand": ..., "sampler": SamplerConfig fields, "k": ..., "seed": ...,
-                        "trained": {"vae": run summary, "flow": run summary}}
+    OUT/stage_a.json   {"version": ..., "hand": ..., "sampler": SamplerConfig fields, "k": ...,
+                        "seed": ..., "trained": {"vae": run summary, "flow": run summary}}
     OUT/vae/           the Structure-VAE checkpoint (config.json + model.safetensors)
     OUT/flow/          the flow transformer checkpoint
     OUT/guidance_decoder/  optional: a decoder distilled from the VAE's for the guidance's
@@ -11,7 +11,11 @@ Layout::
                        "distilled")
 
 ``physgen train ship --vae runs/vae_small/model --flow runs/flow_finetune_small/model
---out physgen_ros/weights/stage_a`` makes the shipped default. Both checkpoints are loaded
+--out physgen_ros/weights/stage_a --version 1.1.0`` makes the shipped default. The version
+(``MAJOR.MINOR.PATCH``; CHANGELOG.md has one entry per version) travels with every result the
+folder makes (``Reconstruction.model_version``: pose.json, the node's reply): so that a result
+says which model made it, shipping other weights under the version already in ``out`` is
+refused. Both checkpoints are loaded
 through the one loader before anything is written (a corrupt or mismatched pair is refused),
 and the flow model must have been trained on this VAE's latents (its run records the VAE's
 weights sha256 in its experiment record).
@@ -20,6 +24,7 @@ weights sha256 in its experiment record).
 from __future__ import annotations
 
 import json
+import re
 import shutil
 from pathlib import Path
 from typing import Any
@@ -28,6 +33,25 @@ from physgen_ros.models.checkpoint import load_checkpoint
 from physgen_ros.train.latents import same_encoder, vae_fingerprint
 
 STAGE_A_FILE = "stage_a.json"
+VERSION_PATTERN = re.compile(r"\d+\.\d+\.\d+([-+][0-9A-Za-z.-]+)?")  # semantic versioning
+
+
+def _weights_sha(checkpoint: Path) -> str | None:
+    config = checkpoint / "config.json"
+    if not config.is_file():
+        return None
+    return json.loads(config.read_text()).get("weights", {}).get("sha256")
+
+
+def _check_version(version: str, flow_dir: Path, out: Path) -> None:
+    """A well-formed version, and not the one ``out`` already ships with other weights."""
+    if not VERSION_PATTERN.fullmatch(version):
+        raise ValueError(f"version must look like MAJOR.MINOR.PATCH (e.g. 1.1.0), got {version!r}")
+    old = out / STAGE_A_FILE
+    if old.is_file() and json.loads(old.read_text()).get("version") == version:
+        if _weights_sha(out / "flow") != _weights_sha(flow_dir):
+            raise ValueError(f"{out} already ships version {version} with other flow weights: "
+                             "give the new model a new version (and a CHANGELOG.md entry)")
 
 
 def _run_summary(model_dir: Path) -> dict[str, Any]:
@@ -51,8 +75,12 @@ def assemble_stage_a(
     hand: str = "icub_left_hand_mk3",
     inference: dict[str, Any] | None = None,
     guidance_decoder: str | Path | None = None,
+    *,
+    version: str,
 ) -> dict[str, Any]:
     """Copy the two checkpoints into ``out`` and write ``stage_a.json``; return its content.
+
+    ``version``: the model's version (``MAJOR.MINOR.PATCH``), recorded in ``stage_a.json``.
 
     ``inference`` holds the defaults the Reconstructor takes from the folder (``sampler``: a
     mapping of SamplerConfig fields, ``k``, ``seed``), the settings the model was tuned with.
@@ -60,6 +88,7 @@ def assemble_stage_a(
     beside them; it must have been distilled from this VAE.
     """
     vae_dir, flow_dir, out = Path(vae_dir), Path(flow_dir), Path(out)
+    _check_version(version, flow_dir, out)
     vae, _ = load_checkpoint(vae_dir, expected_kind="structure_vae")
     flow, _ = load_checkpoint(flow_dir, expected_kind="flow_transformer")
     if flow.cfg.latent_resolution != vae.cfg.resolution // 4:
@@ -101,6 +130,7 @@ def assemble_stage_a(
     if guidance_decoder is not None:
         shutil.copytree(guidance_decoder, staging / "guidance_decoder")
     meta = {
+        "version": version,
         "hand": hand,
         **(inference or {}),
         "trained": {"vae": _run_summary(vae_dir), "flow": _run_summary(flow_dir)},

@@ -102,7 +102,7 @@ class VAETrainConfig:
     # the same stage as Stable Diffusion's fine-tuned "ft-MSE" decoder. Added after finding
     # that the jointly trained `small` VAE kept posterior σ ≈ 0.95 against latent means of
     # std 0.1–0.6: its decoder learnt to expect that noise and decoded the noiseless mean
-    # 0.3 voxel fat (docs/training.md, "Decoder stage").
+    # 0.3 voxel fat (docs/history/training_log.md, "stage 2: the decoder on posterior means").
     train_parts: str = "all"
     # Decoder stage only: decode z = μ + s·σ·ε (s = this scale, σ the frozen posterior's)
     # instead of the mean μ, so the decoder stays forgiving of latents off the posterior means

@@ -2,7 +2,8 @@
 
 The issue's figure for the VAE is the occupancy IoU (``sdf < 0``) of posterior-mean
 reconstructions of held-out objects (target ≥ 0.90). This module makes that figure one
-command instead of a notebook cell, so every number in ``docs/training.md`` can be rerun:
+command instead of a notebook cell, so every number in ``docs/history/training_log.md``
+can be rerun:
 
     physgen train vae-iou --vae runs/vae_small/model \
         --set datasets/pretrain_test:object_sdf --set datasets/grasp_test:object_sdf \

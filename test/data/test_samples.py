@@ -182,6 +182,6 @@ def test_views_whose_footprint_is_under_a_canvas_pixel_are_redrawn():
     # used to stop a whole dataset (fit_sprite raises), now it is redrawn
     from physgen_ros.data.samples import _degenerate
 
-    assert _degenerate((31.44, 46.63, 32.23, 105.04))  # session 6's case: 0.79 px wide
+    assert _degenerate((31.44, 46.63, 32.23, 105.04))  # a case met in a real run: 0.79 px wide
     assert _degenerate((10.0, 20.0, 40.0, 20.5))
     assert not _degenerate((10.0, 20.0, 11.0, 21.0))

@@ -213,7 +213,7 @@ def _ids(split: str, objects: int) -> list[str]:
 
 
 def test_training_sets_of_any_size_share_no_object_with_the_test_sets():
-    # Until session 6 a 60-object training set held 7 of the 24-object test set's 8 unseen
+    # Drawing per family once made a 60-object training set hold 7 of the 24-object test set's 8 unseen
     # instances:
     # the held-out instances depend on how many are drawn per family.
     tests = {k: set(_ids("test", k)) for k in (8, 24, 40, PROTECTED_TEST_OBJECTS)}
@@ -225,8 +225,8 @@ def test_training_sets_of_any_size_share_no_object_with_the_test_sets():
 
 
 def test_the_project_test_sets_keep_their_objects():
-    # grasp_test (24 objects) and pretrain_test (40), in shard order, as generated since
-    # session 1: every figure in docs/ was measured on these objects.
+    # grasp_test (24 objects) and pretrain_test (40), in shard order, as first generated:
+    # every figure in docs/ was measured on these objects.
     digest = {k: hashlib.sha256(",".join(_ids("test", k)).encode()).hexdigest()[:16]
               for k in (24, 40)}
     assert digest == {24: "66d1867c2ffd63aa", 40: "acd0ffda1404d8f7"}

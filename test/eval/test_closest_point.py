@@ -94,7 +94,7 @@ def test_bad_hints_and_margins_are_refused():
 
 
 def _icp_on_libigl(src, v, f, iterations):
-    """The ICP of eval/pose_metrics.py before session 7: one libigl query per iteration."""
+    """The ICP of eval/pose_metrics.py as it was first written: one libigl query per iteration."""
     rot, trans, cur = np.eye(3), np.zeros(3), src.copy()
     for _ in range(iterations):
         _, _, closest = igl.point_mesh_squared_distance(cur, v, f)

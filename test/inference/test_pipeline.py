@@ -138,7 +138,9 @@ def test_reconstruct_cli_writes_every_output(setup, tmp_path, capsys):
     stage_a = tmp_path / "stage_a"
     save_checkpoint(stage_a / "vae", rec.vae)
     save_checkpoint(stage_a / "flow", rec.flow)
-    (stage_a / "stage_a.json").write_text(json.dumps({"hand": "icub_left_hand_mk3"}))
+    (stage_a / "stage_a.json").write_text(
+        json.dumps({"version": "3.1.4", "hand": "icub_left_hand_mk3"})
+    )
     out = tmp_path / "out"
     code = main(
         [
@@ -160,6 +162,7 @@ def test_reconstruct_cli_writes_every_output(setup, tmp_path, capsys):
     assert metrics["cd"] >= 0 and 0 <= metrics["fscore"] <= 1
     pose = json.loads((out / "pose.json").read_text())
     assert pose["frame_id"] == "camera_color_optical_frame" and len(pose["orientation_xyzw"]) == 4
+    assert pose["model_version"] == "3.1.4"  # the folder's, on every result
     assert (
         main(
             [
@@ -237,7 +240,7 @@ def test_lifted_models_get_the_data_engines_lifted_evidence(setup):
     # the visible cone and the seen-free space are both there, and channels exclude each other
     assert r.lifted[0].sum() > 0 and r.lifted[2].sum() > 0 and r.lifted.sum(0).max() == 1
     assert rec.reconstruct(obs).lifted is None  # the paper's model has no lifted stream
-    # with the depth-prior channel (session 14): the same volume both ways, anchored on the
+    # with the depth-prior channel (model 0.8.0 on): the same volume both ways, anchored on the
     # same contacts
     prior_flow = FlowTransformer(replace(flow_tiny(), lifted=True, lifted_depth_prior=True))
     prior_rec = Reconstructor(rec.vae, prior_flow, rec.hand, rec.sensors, rec.cfg)

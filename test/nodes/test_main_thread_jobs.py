@@ -72,8 +72,8 @@ def test_serve_returns_when_stop_turns_true():
 def test_a_sigint_while_a_result_is_handed_over_stops_serving_as_a_keyboard_interrupt():
     # SIGINT raises KeyboardInterrupt on the main thread wherever it is, also inside
     # set_result (its done-callbacks run there). The old serve() then called set_exception on
-    # the finished Future: InvalidStateError, and the node's console script exited 1 (CI,
-    # session 12) instead of shutting down cleanly.
+    # the finished Future: InvalidStateError, and the node's console script exited 1 (seen once
+    # in CI) instead of shutting down cleanly.
     jobs = MainThreadJobs(poll_s=0.01)
     done = jobs.submit(lambda: "reconstructed")
 

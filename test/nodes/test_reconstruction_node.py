@@ -49,6 +49,7 @@ def test_trigger_publishes_marker_mesh_and_pose_with_the_image_stamp(sample):
         ros.publish_until_synced(ros.sample(arrays, meta, sensors, t), t)
         ok = ros.trigger()
         assert ok.success, ok.message
+        assert ok.message.startswith(f"model {rec.version}: ")  # which model made it
         assert wait(lambda: all(ros.out[k] for k in ("marker", "mesh", "pose")))
         marker, mesh, pose = ros.marker(), ros.mesh(), ros.out["pose"][-1]
         assert stamp_ns(marker.header) == t == stamp_ns(pose.header)

@@ -43,6 +43,7 @@ def test_the_node_fuses_the_frames_a_moving_bag_brings(moving):
         assert "3 views fused" in answer.message
         status = ros.diagnostic(lambda v: v.get("last_views") == "3")
         assert status is not None and status["last_frames_offered"] == "3"
+        assert status["last_model_version"] == ros.node.rec.version
         assert wait(lambda: ros.out["marker"])
     finally:
         ros.close()

@@ -69,12 +69,12 @@ def test_the_student_learns_the_teacher_and_ships_beside_it(tmp_path):
     flow_dir = tmp_path / "flow"
     _tiny_flow(flow_dir)
     assemble_stage_a(teacher_dir, flow_dir, tmp_path / "stage_a",
-                     guidance_decoder=tmp_path / "student" / "model")
+                     guidance_decoder=tmp_path / "student" / "model", version="0.0.1")
     assert (tmp_path / "stage_a" / "guidance_decoder" / "config.json").is_file()
     other = save_checkpoint(tmp_path / "other", _teacher(seed=1))
     with pytest.raises(ValueError, match="distilled from the VAE"):
         assemble_stage_a(other, flow_dir, tmp_path / "stage_b",
-                         guidance_decoder=tmp_path / "student" / "model")
+                         guidance_decoder=tmp_path / "student" / "model", version="0.0.1")
 
 
 def _tiny_flow(folder):

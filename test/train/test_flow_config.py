@@ -22,7 +22,7 @@ def test_config_rules(tmp_path):
 
 
 def test_every_shipped_flow_and_inference_config_loads():
-    # the configs the scripts and STATUS name must parse (unknown keys raise)
+    # the configs the scripts and docs/DEVELOPING.md name must parse (unknown keys raise)
     from physgen_ros.inference.sampler_config import SamplerConfig
     from physgen_ros.train.config import read_config_file
 

@@ -424,7 +424,7 @@ def test_the_lifted_stream_trains_in_both_stages(world, tmp_path):
         load_checkpoint(world["vae"])[0],
     )
     assert warm.lifted_encoder.proj.weight.abs().sum() == 0
-    # the depth-prior channel (session 14) starts on a four-channel lifted model at zero weight
+    # the depth-prior channel (model 0.8.0 on) starts on a four-channel lifted model at zero weight
     prior_cfg = _cfg(world, tmp_path, "finetune", "model.lifted=true",
                      "model.lifted_depth_prior=true", f"init_from={pre['checkpoint']}",
                      f"out={tmp_path / 'p5'}")
