@@ -48,3 +48,5 @@
     fusion_carve_margin_voxels: 1.0 # the fused shape is cut to the views' hull grown by this; < 0: no cut
     fusion_align_max_shift: 0.015 # [m] each frame's camera_T_root corrected across the line of
                                 # sight against its hand mask, at most this far; 0: no correction
+    fusion_model_evidence: ""   # what the model reads: fused (every frame's masks) or reference
+                                # (the newest frame's; the others carve); empty: the model's own

@@ -28,6 +28,8 @@ import numpy as np
 from physgen_ros.geometry.fused import relative_pose, viewpoint_angle_deg
 from physgen_ros.inference.frames import PosedFrame, frame_report
 
+MODEL_EVIDENCE = ("fused", "reference")
+
 
 @dataclass(frozen=True)
 class FusionConfig:
@@ -47,6 +49,14 @@ class FusionConfig:
     # sight against its hand mask before the frames are related (inference.frame_alignment):
     # a centimetre of hand-eye error carves the object wrongly; 0: no correction
     align_max_shift_m: float = 0.015
+    # what the flow model's lifted stream reads: "fused", every fused frame's mask evidence;
+    # "reference", the reference frame's alone, the other frames then acting through their
+    # contacts and the carve. "reference" for a model trained on single views (every model up
+    # to 1.0.0): fed another view's evidence it was never trained on, 1.0.0 drifts (thin
+    # objects shrink). On 39 grasp_val views, 3 views against one, Voxel-IoU 0.2405 →
+    # 0.2698 fused, → 0.3104 reference (38/39 better than one view). A model finetuned on
+    # fused evidence (data.max_views > 1) ships "fused" in its stage_a.json.
+    model_evidence: str = "reference"
 
     def __post_init__(self) -> None:
         if self.max_frames < 1:
@@ -54,6 +64,9 @@ class FusionConfig:
         if min(self.max_frame_age, self.min_view_angle_deg, self.joint_tolerance,
                self.contact_tolerance, self.align_max_shift_m) < 0:
             raise ValueError("fusion ages, angles and tolerances must be ≥ 0")
+        if self.model_evidence not in MODEL_EVIDENCE:
+            raise ValueError(f"model_evidence must be one of {MODEL_EVIDENCE}, "
+                             f"got {self.model_evidence!r}")
         m = self.carve_margin_voxels
         if m is not None and m < 0:
             raise ValueError(f"carve_margin_voxels must be ≥ 0 or None, got {m}")

@@ -137,6 +137,8 @@ class Reconstructor:
             for key in ("k", "seed"):
                 if key in meta:
                     defaults[key] = int(meta[key])
+            if "fusion" in meta:  # what this model's fusion was tuned for (model_evidence)
+                defaults["fusion"] = FusionConfig(**meta["fusion"])
         except (TypeError, ValueError) as exc:
             raise ValueError(f"{meta_path}: bad inference defaults ({exc})") from exc
         cfg = replace(ReconstructorConfig(), **{**defaults, **overrides})
@@ -239,9 +241,11 @@ class Reconstructor:
         # prior (a model with the fifth channel) is anchored on the contacts, else the
         # fingertips, as there and as the geometric baseline
         lifted = None
+        model_reads_all = fusion.model_evidence == "fused" or not others
         if self.flow.cfg.lifted:
             anchor = depth_anchor(contacts, tips) if self.flow.cfg.lifted_depth_prior else None
-            lifted = fused_lifted_evidence(evidence, placement, anchor)
+            lifted = fused_lifted_evidence(evidence if model_reads_all else evidence[:1],
+                                           placement, anchor)
         hand_sdf = self.hand.posed_sdf_numpy(q, placement, camera_T_root)
         used_touch = len(contacts) > 0 and bool(placement.contains(contacts).any())
         # No tactile source in any frame bypasses the touch encoder; one reporting no
@@ -295,7 +299,7 @@ class Reconstructor:
         if others and carve is not None:
             # the views' hull: what any view saw through, and the space between each camera
             # and the fingers it sees (the posed hand's depth, one render a frame)
-            free = (lifted if lifted is not None
+            free = (lifted if lifted is not None and model_reads_all
                     else fused_lifted_evidence(evidence, placement))[2] > 0
             seen = [ref.evidence(depth=ref.hand_render()[1])] + [
                 f.evidence(ref_T_f, f.hand_render()[1]) for f, ref_T_f in others]

@@ -51,6 +51,7 @@ PARAMETERS: dict[str, Any] = {
     "fusion_contact_tolerance": 0.005,  # [m] contact motion in the hand that does too
     "fusion_carve_margin_voxels": 1.0,  # < 0: no carve of the fused shape
     "fusion_align_max_shift": 0.015,  # [m] each frame's pose corrected against its hand mask
+    "fusion_model_evidence": "",  # fused / reference; empty: the checkpoint's (grasp_frames)
 }
 
 
@@ -73,6 +74,7 @@ def configure_reconstructor(rec: Reconstructor, p: Mapping[str, Any]) -> None:
         contact_tolerance=float(p["fusion_contact_tolerance"]),
         carve_margin_voxels=None if carve < 0 else carve,
         align_max_shift_m=float(p["fusion_align_max_shift"]),
+        model_evidence=str(p["fusion_model_evidence"]) or rec.cfg.fusion.model_evidence,
     )
     rec.cfg = replace(rec.cfg, sampler=sampler, k=int(p["k"]), seed=int(p["seed"]),
                       fusion=fusion)

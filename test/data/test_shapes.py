@@ -213,8 +213,8 @@ def _ids(split: str, objects: int) -> list[str]:
 
 
 def test_training_sets_of_any_size_share_no_object_with_the_test_sets():
-    # Drawing per family once made a 60-object training set hold 7 of the 24-object test set's 8 unseen
-    # instances:
+    # Drawing per family once made a 60-object training set hold 7 of the 24-object test
+    # set's 8 unseen instances:
     # the held-out instances depend on how many are drawn per family.
     tests = {k: set(_ids("test", k)) for k in (8, 24, 40, PROTECTED_TEST_OBJECTS)}
     for size in (60, 400, 600, 2400):

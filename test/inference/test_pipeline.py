@@ -138,9 +138,11 @@ def test_reconstruct_cli_writes_every_output(setup, tmp_path, capsys):
     stage_a = tmp_path / "stage_a"
     save_checkpoint(stage_a / "vae", rec.vae)
     save_checkpoint(stage_a / "flow", rec.flow)
-    (stage_a / "stage_a.json").write_text(
-        json.dumps({"version": "3.1.4", "hand": "icub_left_hand_mk3"})
-    )
+    (stage_a / "stage_a.json").write_text(json.dumps(
+        {"version": "3.1.4", "hand": "icub_left_hand_mk3", "fusion": {"model_evidence": "fused"}}
+    ))
+    # the folder's fusion defaults: what that model was trained to read
+    assert Reconstructor.from_checkpoint(stage_a).cfg.fusion.model_evidence == "fused"
     out = tmp_path / "out"
     code = main(
         [

@@ -28,10 +28,13 @@ def setup(grasp_views):
     return rec, obs
 
 
+FUSED = FusionConfig(model_evidence="fused")  # the model reads every frame's evidence
+
+
 def test_fused_frames_carve_the_reference_evidence_and_are_reported(setup):
     rec, (ref, *others) = setup
     one = rec.reconstruct(ref)
-    three = rec.reconstruct(ref, frames=others)
+    three = rec.reconstruct(ref, frames=others, fusion=FUSED)
     assert one.views == 1 and three.views == 3
     assert [f["stamp_ns"] for f in three.frames] == [100, 101, 102]
     assert all(f["fused"] and f["reason"] is None for f in three.frames)
@@ -42,6 +45,23 @@ def test_fused_frames_carve_the_reference_evidence_and_are_reported(setup):
     np.testing.assert_array_equal(one.lifted[4], three.lifted[4])  # the reference's prior
     assert three.placement == one.placement  # the reference places the grid
     assert three.pose_dict()["views"] == 3 and len(three.pose_dict()["frames"]) == 3
+
+
+def test_a_model_reading_the_reference_alone_is_only_carved_by_the_others(setup):
+    rec, (ref, *others) = setup
+    one = rec.reconstruct(ref)
+    assert rec.cfg.fusion.model_evidence == "reference"  # the default: 1.0.0 trained on one view
+    three = rec.reconstruct(ref, frames=others)
+    assert three.views == 3
+    np.testing.assert_array_equal(three.lifted, one.lifted)  # what the model read
+    # the same sample (same input, same seed), cut to the hull of all three views
+    assert (three.sdf >= one.sdf - 1e-6).all() and (three.sdf > one.sdf + 1e-6).any()
+    fused = rec.reconstruct(ref, frames=others, fusion=FUSED)
+    free = fused.lifted[2].astype(bool)
+    deep = ndimage.distance_transform_edt(free) > 2.0
+    assert (three.sdf[deep] > 0).all()  # the hull is the fused one
+    with pytest.raises(ValueError, match="model_evidence"):
+        FusionConfig(model_evidence="both")
 
 
 def test_no_frames_is_the_single_view_path(setup):
@@ -81,13 +101,13 @@ def test_another_frames_contacts_reach_the_reference_through_the_root(setup):
 
 def test_the_fused_shape_is_carved_to_the_visual_hull_of_the_frames(setup):
     rec, (ref, *others) = setup
-    carved = rec.reconstruct(ref, frames=others)
+    carved = rec.reconstruct(ref, frames=others, fusion=FUSED)
     free = carved.lifted[2].astype(bool)
     # nothing of the object where a view saw through, beyond the margin of one voxel
     deep = ndimage.distance_transform_edt(free) > 2.0
     assert deep.sum() > 1000 and (carved.sdf[deep] > 0).all()
     loose = Reconstructor(rec.vae, rec.flow, rec.hand, rec.sensors,
-                          replace(rec.cfg, fusion=FusionConfig(carve_margin_voxels=None)))
+                          replace(rec.cfg, fusion=replace(FUSED, carve_margin_voxels=None)))
     uncarved = loose.reconstruct(ref, frames=others)
     np.testing.assert_array_equal(carved.lifted, uncarved.lifted)
     assert (carved.sdf >= uncarved.sdf - 1e-6).all()  # carving only removes

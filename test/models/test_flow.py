@@ -175,8 +175,8 @@ def test_the_lifted_stream_leaves_the_paper_model_unchanged_at_init():
 
 
 def test_the_depth_prior_channel_starts_at_zero_weight_on_a_four_channel_model():
-    # as for model 0.8.0: a trained four-channel lifted model widened to read the depth prior computes
-    # exactly what it did, whatever the fifth channel holds, and the new weights learn
+    # as for model 0.8.0: a trained four-channel lifted model widened to read the depth prior
+    # computes exactly what it did, whatever the fifth channel holds, and the new weights learn
     four = _wake(_model(replace(flow_tiny(), lifted=True), seed=1), seed=4, hand=True)
     with torch.no_grad():
         for p in four.lifted_encoder.parameters():

@@ -62,3 +62,25 @@ def test_the_precision_parameter_replaces_the_checkpoints_and_rejects_unknown_on
     assert configured("fp32") == "fp32" and configured("bf16") == "bf16"
     with pytest.raises(ValueError, match="precision must be one of"):
         configured("fp16")
+
+
+def test_the_fusion_model_evidence_parameter_keeps_the_checkpoints_unless_set():
+    from dataclasses import replace
+    from types import SimpleNamespace
+
+    import pytest
+
+    from physgen_ros.inference.grasp_frames import FusionConfig
+    from physgen_ros.inference.pipeline import ReconstructorConfig
+    from physgen_ros.nodes.parameters import PARAMETERS, configure_reconstructor
+
+    def configured(value: str) -> str:
+        # a checkpoint trained on fused evidence says so in its stage_a.json ("fusion")
+        fused_model = replace(ReconstructorConfig(), fusion=FusionConfig(model_evidence="fused"))
+        rec = SimpleNamespace(cfg=fused_model)
+        configure_reconstructor(rec, {**PARAMETERS, "fusion_model_evidence": value})
+        return rec.cfg.fusion.model_evidence
+
+    assert configured("") == "fused" and configured("reference") == "reference"
+    with pytest.raises(ValueError, match="model_evidence"):
+        configured("all")
