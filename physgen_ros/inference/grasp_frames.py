@@ -53,8 +53,9 @@ class FusionConfig:
     # "reference", the reference frame's alone, the other frames then acting through their
     # contacts and the carve. "reference" for a model trained on single views (every model up
     # to 1.0.0): fed another view's evidence it was never trained on, 1.0.0 drifts (thin
-    # objects shrink). On 39 grasp_val views, 3 views against one, Voxel-IoU 0.2405 →
-    # 0.2698 fused, → 0.3104 reference (38/39 better than one view). A model finetuned on
+    # objects shrink). On 82 grasp_val views (scripts/fusion_evidence_study.py), 3 views
+    # against one: Voxel-IoU 0.2326 → 0.2691 fused (59/82 better), → 0.2972 reference
+    # (+0.065 ± 0.013, 79/82 better); reference − fused +0.028 ± 0.017. A model finetuned on
     # fused evidence (data.max_views > 1) ships "fused" in its stage_a.json.
     model_evidence: str = "reference"
 
