@@ -4,7 +4,7 @@ others carving? Voxel-IoU on the reconstruction's grid against the truth, on a v
 (never the test views), and the truth's share inside the fused free space (the hull must not
 cut the object). One JSON line per view, then the means:
 
-    python scripts/fusion_evidence_study.py datasets/grasp_val 96 > runs/fusion_evidence_study_val.log
+    python scripts/fusion_evidence_study.py datasets/grasp_val 96 > runs/evidence_study.log
 """
 
 import json
