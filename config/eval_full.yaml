@@ -9,7 +9,9 @@ samples_per_bin: 8               # ≤ 8 views per occlusion bin, spread over th
 seeds: [42]                      # one seed (the paper averages over seeds; the budget does not)
 # EMD on 1024-point samples (exact assignment): 2048 took 3.4 s per pair on these meshes
 metric_kwargs: {n_emd_points: 1024}
-methods: [ours, ours_no_guidance, baseline]
+methods: [ours, ours_no_guidance, ours_no_touch, ours_no_hand, ours_vision_only, baseline]
+# ours_no_touch / ours_no_hand / ours_vision_only: the shipped model with touch, its hand
+# stream, or both left out at test time (eval/config.py INPUT_DROPS; issue 29)
 checkpoint: null                 # null: the shipped Stage A model
 bins: 5
 k: 1

@@ -9,8 +9,16 @@ from dataclasses import asdict, dataclass, field
 
 from physgen_ros.eval.noise import NoiseSpec
 
-METHODS = ("ours", "ours_no_guidance", "baseline")
-MODEL_METHODS = frozenset({"ours", "ours_no_guidance"})
+#: the shipped model with an input left out at test time (``Reconstructor.reconstruct``'s
+#: ``drop``): the paper's Table 4 claim read without retraining; the trained variants of the
+#: same names without "ours_" are ``variants``
+INPUT_DROPS = {
+    "ours_no_touch": ("touch",),
+    "ours_no_hand": ("hand",),
+    "ours_vision_only": ("hand", "touch"),
+}
+METHODS = ("ours", "ours_no_guidance", *INPUT_DROPS, "baseline")
+MODEL_METHODS = frozenset({"ours", "ours_no_guidance", *INPUT_DROPS})
 
 
 @dataclass(frozen=True)

@@ -115,15 +115,16 @@ def predict_baseline(
 
 def predict_model(
     obs: Any, meta: dict, reconstructor: Any, seed: int, k: int, guidance: bool, hands: HandCache,
-    frames: Sequence[Any] = (),
+    frames: Sequence[Any] = (), drop: Sequence[str] = (),
 ) -> Prediction:
+    """The model on ``obs`` fusing ``frames``, guided or not, ``drop``'s inputs left out."""
     sampler = reconstructor.cfg.sampler
     if not guidance:
         sampler = replace(sampler, guidance=replace(sampler.guidance, enabled=False))
     # the protocol chose the frames (eval.multiview): every one is fused, however close
     fusion = replace(reconstructor.cfg.fusion, max_frames=1 + len(frames), min_view_angle_deg=0.0)
     rec = reconstructor.reconstruct(obs, seed=seed, k=k, sampler=sampler, frames=frames,
-                                    fusion=fusion)
+                                    fusion=fusion, drop=drop)
     if rec.views != 1 + len(frames):
         raise ValueError(f"only {rec.views} of {1 + len(frames)} frames could be fused: "
                          + "; ".join(f["reason"] for f in rec.frames if not f["fused"]))

@@ -10,6 +10,8 @@ frame and compared with the ground-truth mesh at its true pose (``camera_T_objec
 - ``ours`` — :meth:`Reconstructor.reconstruct` on the sample as the live path sees it
   (:func:`~physgen_ros.data.samples.sample_observation`), guidance as configured;
 - ``ours_no_guidance`` — the same with physics guidance disabled;
+- ``ours_no_touch``, ``ours_no_hand``, ``ours_vision_only`` — the same model with touch, its
+  hand stream, or both left out at test time (:data:`~physgen_ros.eval.config.INPUT_DROPS`);
 - each entry of ``variants`` (ablations as trained checkpoints, e.g. ``vision_only``) — its
   own Stage A folder, evaluated like ``ours`` (guidance as configured in that folder). A
   folder that does not exist is skipped, the reason recorded, like a model method without a
@@ -52,7 +54,13 @@ import numpy as np
 from physgen_ros.data.catalog import rebuild_object
 from physgen_ros.data.storage import ShardedDataset
 from physgen_ros.eval.aggregate import per_bin_spread
-from physgen_ros.eval.config import MODEL_METHODS, EvalConfig, occlusion_bin, view_method
+from physgen_ros.eval.config import (
+    INPUT_DROPS,
+    MODEL_METHODS,
+    EvalConfig,
+    occlusion_bin,
+    view_method,
+)
 from physgen_ros.eval.metrics import evaluate_reconstruction, is_valid_mesh
 from physgen_ros.eval.multiview import GraspViews, frame_observations, view_angles_deg
 from physgen_ros.eval.noise import noise_rng, perturb_observation
@@ -95,7 +103,7 @@ def _predict(
     meta: dict,
     seed: int,
     cfg: EvalConfig,
-    runners: dict[str, tuple[Any, bool]],
+    runners: dict[str, tuple[Any, bool, tuple[str, ...]]],
     hands: HandCache,
     clean_cache: dict[str, Prediction] | None,
     frames: list,
@@ -103,8 +111,8 @@ def _predict(
     """One method's prediction (``method`` fusing ``obs`` and ``frames``); ``clean_cache``
     keeps the clean baseline per number of views (None: noisy)."""
     if method != "baseline":
-        model, guidance = runners[method]
-        return predict_model(obs, meta, model, seed, cfg.k, guidance, hands, frames)
+        model, guidance, drop = runners[method]
+        return predict_model(obs, meta, model, seed, cfg.k, guidance, hands, frames, drop)
     name = view_method(method, 1 + len(frames))
     if clean_cache is None:
         return predict_baseline(obs, arrays, meta, hands, frames, cfg.depth_prior)
@@ -176,9 +184,10 @@ def run_eval(
     methods = _available(cfg, reconstructor, variant_models, skipped, progress)
     skipped.update(skipped_variants)
     runners = {
-        "ours": (reconstructor, True),
-        "ours_no_guidance": (reconstructor, False),
-        **{name: (rec, True) for name, rec in variant_models.items()},
+        "ours": (reconstructor, True, ()),
+        "ours_no_guidance": (reconstructor, False, ()),
+        **{name: (reconstructor, True, drop) for name, drop in INPUT_DROPS.items()},
+        **{name: (rec, True, ()) for name, rec in variant_models.items()},
     }
 
     ds = ShardedDataset(cfg.test)

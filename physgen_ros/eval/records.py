@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from physgen_ros.eval.aggregate import aggregate, aggregate_per_object, jsonable
-from physgen_ros.eval.config import EvalConfig, view_method
+from physgen_ros.eval.config import INPUT_DROPS, EvalConfig, view_method
 from physgen_ros.eval.noise import NoiseSpec
 from physgen_ros.eval.qualitative import QualitativeRow, render_grid
 from physgen_ros.eval.report import plot_metrics, render_per_object, render_tables
@@ -134,7 +134,8 @@ def write_outputs(
             indent=2,
         )
     )
-    ablation = [m for m in ("ours", "ours_no_guidance", *cfg.variants) if m in methods]
+    ablation = [m for m in ("ours", "ours_no_guidance", *INPUT_DROPS, *cfg.variants)
+                if m in methods]
     (out / "tables.md").write_text(
         render_tables(results, cfg.bin_names, skipped, cfg, robustness, ablation)
         + render_views(results, records, cfg)

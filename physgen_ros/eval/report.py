@@ -176,7 +176,9 @@ def render_tables(
             "## Ablations (Table 4 analogue), all samples",
             "",
             "Trained variants are evaluated like `ours` (guidance as configured in their "
-            "folder); `ours_no_guidance` is `ours` with guidance off.",
+            "folder); `ours_no_guidance` is `ours` with guidance off; `ours_no_touch`, "
+            "`ours_no_hand`, `ours_vision_only` are `ours` with touch, its hand stream, or "
+            "both left out at test time.",
             "",
         ]
         out += _all_bin_table(results, ablation, ABLATION_METRICS)

@@ -23,7 +23,7 @@ result: ``inference.reconstruction``.
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Collection, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -62,6 +62,7 @@ __all__ = ["Observation", "Reconstruction", "Reconstructor", "ReconstructorConfi
            "principal_pose"]
 
 DEFAULT_SEED = 42  # the paper's default seed for qualitative results
+DROPPABLE = frozenset({"touch", "hand"})  # inputs reconstruct() can leave out (its docstring)
 
 
 @dataclass(frozen=True)
@@ -199,8 +200,16 @@ class Reconstructor:
         sampler: SamplerConfig | None = None,
         frames: Sequence[Observation] = (),
         fusion: FusionConfig | None = None,
+        drop: Collection[str] = (),
     ) -> Reconstruction:
         """Reconstruct the held object of ``obs`` (raises ``ValueError`` on bad input).
+
+        ``drop`` (the evaluation's inference-time ablations, :data:`DROPPABLE`): "touch"
+        reconstructs as if no tactile source were connected (no touch tensor, no contact
+        term: the live path without ``tactile``); "hand" skips the flow model's hand/touch
+        stream (``FlowTransformer.encode`` with no hand latent, the vision-only variant's
+        path). Proprioception still places the grid and guides L_NI: without it nothing is
+        metric.
 
         ``frames``: earlier frames, newest first; those of ``obs``'s grasp (the object rigid
         in the hand, the fingers unchanged) worth fusing (``cfg.fusion``, ``grasp_frames``)
@@ -218,6 +227,12 @@ class Reconstructor:
             timings[name] = round((now - t0) * 1e3, 1)
             t0 = now
 
+        unknown = set(drop) - DROPPABLE
+        if unknown:
+            raise ValueError(f"cannot drop {sorted(unknown)}: choose from {sorted(DROPPABLE)}")
+        if "touch" in drop:
+            obs = replace(obs, contact_points=None, tactile=None)
+            frames = [replace(f, contact_points=None, tactile=None) for f in frames]
         fusion = fusion or self.cfg.fusion
         ref, others, report = self.pose_frames(obs, frames, fusion)
         rgb, obj_mask, hand_mask = ref.rgb, ref.object_mask, ref.hand_mask
@@ -263,7 +278,7 @@ class Reconstructor:
                 image.float(),
                 torch.from_numpy(cond_images.object_mask)[None, None],
                 torch.from_numpy(cond_images.hand_mask)[None, None],
-                hand_latent,
+                None if "hand" in drop else hand_latent,
                 None if touch is None else torch.from_numpy(touch)[None],
                 None if lifted is None else torch.from_numpy(lifted)[None],
             )

@@ -183,7 +183,7 @@ def test_run_eval_variants_noise_qualitative_and_speed(grasp_dir, tmp_path):
         test=str(grasp_dir),
         max_samples=1,
         seeds=(0,),
-        methods=METHODS,
+        methods=("ours", "ours_no_guidance", "baseline"),
         variants={"vision_only": "given in the call", "no_touch": str(tmp_path / "missing")},
         noise=NOISE,
         qualitative=2,
@@ -249,6 +249,25 @@ def test_run_eval_variants_noise_qualitative_and_speed(grasp_dir, tmp_path):
     # the qualitative grid: 1 row (one sample) × (input, 4 methods, ground truth)
     with Image.open(tmp_path / "qualitative.png") as img:
         assert img.size == (6 * CELL_PX, 1 * CELL_PX)
+
+
+def test_the_inference_time_ablations_drop_their_inputs(grasp_dir, tmp_path):
+    torch.set_num_threads(1)
+    rec = blob_reconstructor(0)
+    drops = []
+    reconstruct = rec.reconstruct
+    rec.reconstruct = lambda *a, drop=(), **kw: drops.append(tuple(drop)) or reconstruct(
+        *a, drop=drop, **kw)
+    methods = ("ours", "ours_no_touch", "ours_no_hand", "ours_vision_only")
+    assert set(methods) <= set(METHODS)
+    cfg = EvalConfig(test=str(grasp_dir), max_samples=1, seeds=(0,), methods=methods,
+                     qualitative=0, metric_kwargs=QUICK_METRICS)
+    out = run_eval(cfg, tmp_path, reconstructor=rec)
+    assert list(out["results"]) == list(methods)
+    assert drops == [(), ("touch",), ("hand",), ("hand", "touch")]
+    assert all(r["valid"] for r in out["records"])
+    ablation = (tmp_path / "tables.md").read_text().split("## Ablations")[1].split("\n## ")[0]
+    assert all(f"| {m} |" in ablation for m in methods)
 
 
 def test_the_eval_presets_load():

@@ -252,3 +252,32 @@ def test_lifted_models_get_the_data_engines_lifted_evidence(setup):
     engine5 = sample_lifted_evidence(arrays, meta, r5.placement, depth_prior=True)
     np.testing.assert_array_equal(r5.lifted, engine5.astype(np.uint8))
     assert 0 < r5.lifted[4].sum() < r5.lifted[4].size
+
+
+def test_dropped_inputs_never_reach_the_model(setup):
+    """The evaluation's inference-time ablations: "touch" as if no tactile source existed,
+    "hand" without the flow model's hand/touch stream; the grid stays the same."""
+    rec, obs, _ = setup
+    assert obs.has_touch and len(obs.contact_points) > 0
+    seen = []
+    encode = rec.flow.encode
+
+    def spy(image, object_mask, hand_mask, hand_latent, touch, lifted):
+        seen.append((hand_latent is not None, touch is not None))
+        return encode(image, object_mask, hand_mask, hand_latent, touch, lifted)
+
+    rec.flow.encode = spy
+    try:
+        full = rec.reconstruct(obs)
+        no_touch = rec.reconstruct(obs, drop=("touch",))
+        no_hand = rec.reconstruct(obs, drop=("hand",))
+        vision = rec.reconstruct(obs, drop=("hand", "touch"))
+    finally:
+        del rec.flow.encode
+    assert seen == [(True, True), (True, False), (False, True), (False, False)]
+    assert full.used_touch and not no_touch.used_touch and not vision.used_touch
+    assert no_touch.contact_residual_mm is None and len(no_touch.contact_points) == 0
+    assert no_hand.used_touch  # the guidance still has the contacts
+    assert full.placement == no_touch.placement == no_hand.placement == vision.placement
+    with pytest.raises(ValueError, match="cannot drop"):
+        rec.reconstruct(obs, drop=("image",))
