@@ -5,6 +5,9 @@ others carving? Voxel-IoU on the reconstruction's grid against the truth, on a v
 cut the object). One JSON line per view, then the means:
 
     python scripts/fusion_evidence_study.py datasets/grasp_val 96 > runs/evidence_study.log
+    python scripts/fusion_evidence_study.py datasets/grasp_val 96 runs/stage_a_candidate
+
+(the third argument: a Stage A folder instead of the shipped one)
 """
 
 import json
@@ -32,11 +35,11 @@ def truth_occupancy(rec_points: np.ndarray, meta: dict) -> np.ndarray:
     return inside
 
 
-def main(folder: str, count: int) -> None:
+def main(folder: str, count: int, checkpoint: str | None = None) -> None:
     torch.set_num_threads(1)
     ds = ShardedDataset(folder)
     views = GraspViews(ds)
-    rec = Reconstructor.from_checkpoint(default_checkpoint())
+    rec = Reconstructor.from_checkpoint(checkpoint or default_checkpoint())
     base = rec.cfg.fusion
     variants = {"1v": None, "fused+carve": replace(base, model_evidence="fused"),
                 "ref+carve": replace(base, model_evidence="reference")}
@@ -64,4 +67,4 @@ def main(folder: str, count: int) -> None:
 
 
 if __name__ == "__main__":
-    main(sys.argv[1], int(sys.argv[2]))
+    main(sys.argv[1], int(sys.argv[2]), sys.argv[3] if len(sys.argv) > 3 else None)

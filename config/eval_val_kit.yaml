@@ -1,0 +1,19 @@
+# Issue 29's real-shape yardstick: the held-out tenth of the KIT scans (13 objects,
+# ../shared/meshes/kit read in place; `physgen data generate --mesh-split val`, see
+# scripts/gen_real_shapes.sh) — a validation set like grasp_val, never a test set: models and
+# settings may be chosen on it. One and three views of each grasp, ours against the baseline.
+#   physgen eval --config config/eval_val_kit.yaml --out runs/eval_val_kit
+test: datasets/grasp_val_kit     # 104 views: 13 objects × 2 grasps × 4 views
+samples_per_bin: 8
+seeds: [42]
+metric_kwargs: {n_emd_points: 1024}
+methods: [ours, baseline]
+checkpoint: null                 # null: the shipped Stage A model
+bins: 5
+k: 1
+variants: {}
+noise: []
+noise_methods: [ours]
+qualitative: 4
+views: [1, 3]
+depth_prior: reference
