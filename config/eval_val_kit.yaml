@@ -4,7 +4,7 @@
 # settings may be chosen on it. One and three views of each grasp, ours against the baseline.
 #   physgen eval --config config/eval_val_kit.yaml --out runs/eval_val_kit
 test: datasets/grasp_val_kit     # 104 views: 13 objects × 2 grasps × 4 views
-samples_per_bin: 8
+samples_per_bin: 4               # ≤ 20 views: ~1 min a view for both methods and view counts on a shared core
 seeds: [42]
 metric_kwargs: {n_emd_points: 1024}
 methods: [ours, baseline]
@@ -14,6 +14,6 @@ k: 1
 variants: {}
 noise: []
 noise_methods: [ours]
-qualitative: 4
+qualitative: 0
 views: [1, 3]
 depth_prior: reference
