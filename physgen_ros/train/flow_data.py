@@ -124,23 +124,31 @@ class FlowExamples(Dataset):
         self.index = [(d, i) for d, ds in enumerate(self.sets) for i in range(len(ds))
                       if self.pairs is None or i in self.pairs[d]]
 
-    def _other_views(self, d: int, i: int) -> list[tuple[dict, dict]]:
-        """The n − 1 other views of sample ``i``'s grasp this example fuses (module doc)."""
+    def draw_frames(self, d: int, i: int, generator: torch.Generator | None = None) -> list[int]:
+        """The other views of sample ``i``'s grasp (indices in set ``d``) an example fuses: n
+        drawn from 1..max_views, then n − 1 of the grasp's other views (class docstring)."""
         if self.views is None:
             return []
         group = self.views[d].group(i)
-        n = int(torch.randint(1, min(self.max_views, len(group)) + 1, ()).item())
+        n = int(torch.randint(1, min(self.max_views, len(group)) + 1, (), generator=generator))
         if n == 1:
             return []
-        rest = [j for j in group if j != i]
-        pick = torch.randperm(len(rest))[: n - 1].tolist()
-        return [self.sets[d][rest[k]] for k in pick]
+        rest = [k for k in group if k != i]
+        return [rest[k] for k in torch.randperm(len(rest), generator=generator)[: n - 1].tolist()]
 
     def __len__(self) -> int:
         return len(self.index)
 
     def __getitem__(self, j: int) -> dict[str, torch.Tensor]:
         d, i = self.index[j]
+        # a reflow pair fuses the frames its teacher sample was made from, so the student
+        # learns (ε, x0) under the teacher's condition; otherwise a fresh draw
+        frames = self.pairs[d].frames(i) if self.pairs is not None else self.draw_frames(d, i)
+        return self.example(d, i, frames)
+
+    def example(self, d: int, i: int, frames: Sequence[int] = ()) -> dict[str, torch.Tensor]:
+        """Sample ``i`` of set ``d`` as a training example fusing the views ``frames`` of its
+        grasp (indices in the same set) into its lifted evidence."""
         arrays, meta = self.sets[d][i]
         lat = self.latents[d][i][0]
         where = f"{self.sets[d].root} sample {i}"
@@ -161,7 +169,7 @@ class FlowExamples(Dataset):
             out["object_mask"] = _pool_to(m_o, self.canvas, where)
             out["hand_mask"] = _pool_to(m_h, self.canvas, where)
         placement = GridPlacement.from_dict({**meta["placement"], "resolution": self.resolution})
-        others = self._other_views(d, i) if self.lifted else []
+        others = [self.sets[d][k] for k in frames] if self.lifted else []
         if self.lifted:
             out["lifted"] = torch.from_numpy(
                 sample_lifted_evidence(arrays, meta, placement, self.depth_prior, others))

@@ -24,12 +24,16 @@ Layout of a pairs folder, beside a dataset (one per ``data.train`` folder)::
                             evenly): "index" (n,) the views' rows in the shard, "seed" (n,)
                             the noise seeds, "latent" (n, C, r, r, r) float16 the teacher's
                             samples
-    PAIRS/shard_00007.json  {"samples": [{"index", "source": metadata digest}]} (written
-                            last: a shard with its .json is complete)
+    PAIRS/shard_00007.json  {"samples": [{"index", "source": metadata digest, "frames": the
+                            other views of its grasp its condition fused}]} (written last: a
+                            shard with its .json is complete)
 
 The seed of a view is derived from its metadata digest, so it does not depend on which
-other views exist, and the noise is drawn as the sampler draws it. Resumable: complete
-shards are skipped. Stale pairs are refused (another teacher, VAE or regenerated dataset).
+other views exist, and the noise is drawn as the sampler draws it. With ``data.max_views`` > 1
+the same seed draws the other views of its grasp that the pair's condition fuses; they are
+recorded, and the student's example fuses exactly those (``train/flow_data.py``).
+Resumable: complete shards are skipped. Stale pairs are refused (another teacher, VAE or
+regenerated dataset).
 """
 
 from __future__ import annotations
@@ -170,9 +174,15 @@ def make_pairs(
             pairs += len(done)
             continue
         seeds = [pair_seed(d) for d in digests]
+        # the views each pair's condition fuses (examples.max_views > 1), drawn from its seed:
+        # recorded, so the student's example fuses the same ones (flow_data)
+        frames = [examples.draw_frames(0, rows[i], torch.Generator().manual_seed(s))
+                  for i, s in zip(chosen, seeds, strict=True)]
         latents = []
         for b in range(0, len(chosen), batch_size):
-            items = [examples[rows[i]] for i in chosen[b:b + batch_size]]
+            items = [examples.example(0, rows[i], f)
+                     for i, f in zip(chosen[b:b + batch_size], frames[b:b + batch_size],
+                                     strict=True)]
             batch = {k: torch.stack([it[k] for it in items]) for k in items[0]}
             with torch.no_grad(), autocast(resolve_precision(cfg.precision)):
                 cond = flow.encode(batch["image"], batch.get("object_mask"),
@@ -186,8 +196,9 @@ def make_pairs(
                  latent=np.concatenate(latents))
         os.replace(tmp, npz_path)
         tmp_meta = meta_path.with_suffix(f".{os.getpid()}.tmp")
-        tmp_meta.write_text(json.dumps(
-            {"samples": [{"index": i, "source": d} for i, d in zip(chosen, digests, strict=True)]}))
+        tmp_meta.write_text(json.dumps({"samples": [
+            {"index": i, "source": d, "frames": f}
+            for i, d, f in zip(chosen, digests, frames, strict=True)]}))
         os.replace(tmp_meta, meta_path)  # last: the shard is complete
         made += 1
         pairs += len(chosen)
@@ -213,7 +224,8 @@ def pairs_main(
         examples = FlowExamples([folder], [latents], vae_id, "finetune", vae.cfg.resolution,
                                 flow.cfg.image.canvas, hand_sdf=False, masks=True,
                                 lifted=flow.cfg.lifted,
-                                lifted_depth_prior=flow.cfg.lifted_depth_prior)
+                                lifted_depth_prior=flow.cfg.lifted_depth_prior,
+                                max_views=cfg.data.max_views)
         results.append(make_pairs(examples, out, flow, teacher, vae_id, sampler,
                                   views_per_shard, batch_size, part=part))
     return results

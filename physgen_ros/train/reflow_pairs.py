@@ -18,7 +18,9 @@ from physgen_ros.inference.sampler_config import seed_noise
 from physgen_ros.train.latents import metadata_digest, same_encoder
 
 PAIRS_KIND = "reflow_pairs"
-PAIRS_VERSION = 1
+# 2: a pair records the other views of its grasp that its condition fused ("frames"); a
+# version-1 folder has none (one view each)
+PAIRS_VERSION = 2
 
 
 def pair_seed(digest: str) -> int:
@@ -65,6 +67,7 @@ class ReflowPairs:
         for j in range(len(source)):
             where[source.locate(j)] = j
         self._rows: dict[int, tuple[int, int]] = {}
+        self._frames: dict[int, list[int]] = {}
         for meta_path in sorted(self.root.glob("shard_*.json")):
             shard = int(meta_path.stem.split("_")[1])
             for row, d in enumerate(json.loads(meta_path.read_text())["samples"]):
@@ -73,6 +76,7 @@ class ReflowPairs:
                     raise ValueError(f"{self.root} shard {shard} view {d['index']} does not "
                                      f"match {source.root} (regenerated dataset?); delete it")
                 self._rows[j] = (shard, row)
+                self._frames[j] = [int(k) for k in d.get("frames", ())]
         if not self._rows:
             raise ValueError(f"{self.root} holds no complete shard of pairs")
         self._open: tuple[int, dict[str, np.ndarray]] | None = None
@@ -82,6 +86,11 @@ class ReflowPairs:
 
     def __contains__(self, j: int) -> bool:
         return j in self._rows
+
+    def frames(self, j: int) -> list[int]:
+        """The other views of sample ``j``'s grasp (dataset indices) the pair's condition
+        fused; empty for one view."""
+        return list(self._frames[j])
 
     def __getitem__(self, j: int) -> tuple[np.ndarray, int]:
         shard, row = self._rows[j]

@@ -30,6 +30,7 @@ from physgen_ros.train.flow_data import FlowExamples
 from physgen_ros.train.latents import (
     check_latents,
     encode_latents,
+    metadata_digest,
     read_latents_header,
     same_encoder,
     vae_fingerprint,
@@ -71,6 +72,14 @@ def _write_dataset(root, shapes, kind, n, seed, per_shard=2):
             )
         meta = {"kind": kind, "id": i, "placement": PLACEMENT.to_dict(),
                 "intrinsics": {**INTRINSICS.__dict__, "distortion": []}}
+        if kind == "grasp":  # the views of a shard are one grasp seen from two viewpoints
+            yaw = np.deg2rad(40.0 * (i % per_shard))
+            c_, s_ = np.cos(yaw), np.sin(yaw)
+            pose = np.eye(4)
+            pose[:3, :3] = [[c_, 0, s_], [0, 1, 0], [-s_, 0, c_]]
+            pose[:3, 3] = (0.0, 0.0, 0.4)
+            meta.update(object={"instance_id": f"sphere-{i // per_shard}"}, grasp_index=0,
+                        camera_T_root=pose.tolist())
         samples.append((arrays, meta))
     for s in range(0, n, per_shard):
         write_shard(root, s // per_shard, samples[s : s + per_shard])
@@ -574,3 +583,42 @@ def test_pairs_resume_are_checked_and_train_a_flow_model(world, tmp_path):
     meta_path.write_text(json.dumps(doc))
     with pytest.raises(ValueError, match="does not match"):
         ReflowPairs(pairs_dir, ex.sets[0], vae_id)
+
+
+def test_pairs_of_fused_views_record_their_frames_and_the_student_fuses_the_same(world, tmp_path):
+    """With data.max_views > 1 a pair's condition fuses other views of its grasp, drawn from
+    the pair's seed and recorded, and the student's example fuses exactly those: the student
+    learns (ε, x0) under the teacher's condition."""
+    views = ("model.lifted=true", "data.max_views=2")
+    cfg = _cfg(world, tmp_path, "finetune", *views)
+    torch.manual_seed(3)
+    flow = build_flow_model(cfg, load_checkpoint(world["vae"])[0])
+    with torch.no_grad():
+        for p in flow.parameters():
+            p.add_(0.05 * torch.randn_like(p))
+    teacher_dir = save_checkpoint(tmp_path / "lifted_teacher", flow.eval())
+    pairs_dir = tmp_path / "pairs_views"
+    rcfg = _cfg(world, tmp_path, "finetune", *views, f"data.train_pairs=[{pairs_dir}]")
+    assert pairs_main(rcfg, teacher_dir, SAMPLER, views_per_shard=2)[0]["pairs"] == 4
+    vae_id = vae_fingerprint(world["vae"])
+    ex = FlowExamples([world["grasp"]], [world["base"] / "grasp_lat"], vae_id, "finetune", 16,
+                      32, hand_sdf=False, lifted=True, pair_roots=[pairs_dir], max_views=2)
+    pairs = ReflowPairs(pairs_dir, ex.sets[0], vae_id)
+    recorded = {j: pairs.frames(j) for _, j in ex.index}
+    assert any(recorded.values()) and not all(recorded.values())  # 1 or 2 views a pair
+    for j, frames in recorded.items():
+        assert all(k != j and k // 2 == j // 2 for k in frames)  # other views of its grasp
+        seed = pair_seed(metadata_digest(ex.sets[0].metadata(j)))
+        assert frames == ex.draw_frames(0, j, torch.Generator().manual_seed(seed))
+    for k, (_, j) in enumerate(ex.index):
+        item, want = ex[k], ex.example(0, j, recorded[j])
+        torch.testing.assert_close(item["lifted"], want["lifted"], rtol=0, atol=0)
+        if recorded[j]:  # another view's evidence carves: not the single view's
+            assert not torch.equal(item["lifted"], ex.example(0, j, [])["lifted"])
+        # the stored sample is the teacher's under that fused condition
+        with torch.no_grad():
+            batch = {key: v[None] for key, v in item.items()}
+            cond = flow.encode(batch["image"], batch["object_mask"], batch["hand_mask"],
+                               batch["hand_latent"], batch["touch"], batch["lifted"])
+        torch.testing.assert_close(item["x0"], teacher_latents(flow, cond, batch["eps"],
+                                                               SAMPLER)[0], rtol=1e-3, atol=2e-3)
