@@ -272,13 +272,13 @@ class Reconstructor:
         sampler = sampler or self.cfg.sampler
         with torch.no_grad(), autocast(sampler.precision):
             hs = torch.from_numpy(hand_sdf)[None, None]
-            hand_latent = self.vae.encode(hs, sample=False)[0]
+            hand_latent = None if "hand" in drop else self.vae.encode(hs, sample=False)[0]
             image = torch.from_numpy(cond_images.visible_image).permute(2, 0, 1)[None]
             cond = self.flow.encode(
                 image.float(),
                 torch.from_numpy(cond_images.object_mask)[None, None],
                 torch.from_numpy(cond_images.hand_mask)[None, None],
-                None if "hand" in drop else hand_latent,
+                hand_latent,
                 None if touch is None else torch.from_numpy(touch)[None],
                 None if lifted is None else torch.from_numpy(lifted)[None],
             )
