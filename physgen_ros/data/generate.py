@@ -103,8 +103,8 @@ def mesh_split(objects: list, part: str) -> list:
         raise ValueError(f"mesh split must be one of {MESH_SPLITS}, got {part!r}")
     if part == "all":
         return list(objects)
-    held = [i % MESH_VAL_EVERY == MESH_VAL_OFFSET for i in range(len(objects))]
-    return [o for o, h in zip(objects, held, strict=True) if h == (part == "val")]
+    val = part == "val"
+    return [o for i, o in enumerate(objects) if (i % MESH_VAL_EVERY == MESH_VAL_OFFSET) == val]
 
 
 def object_list(cfg: GenerateConfig) -> list[ObjectInstance | object]:

@@ -296,7 +296,7 @@ def run_eval(
     done.close()
     if shard is not None:
         return {"records": records, "files": []}
-    results, per_object, robustness, methods, files = write_outputs(
+    results, per_object, robustness, files = write_outputs(
         out, cfg, methods, records, skipped, len(indices), rows, shown
     )
     return {

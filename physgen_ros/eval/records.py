@@ -95,10 +95,9 @@ def write_outputs(
     samples: int,
     rows: dict[int, QualitativeRow],
     shown: list[int],
-) -> tuple[dict, dict, dict, list[str], list[Path]]:
+) -> tuple[dict, dict, dict, list[Path]]:
     """Aggregate ``records`` of ``methods`` (each run at every ``cfg.views``) and write the
-    run's files into ``out``; return (results, per_object, robustness, the method@views
-    names, the files written)."""
+    run's files into ``out``; return (results, per_object, robustness, the files written)."""
     base_methods = methods
     methods = [view_method(m, n) for m in base_methods for n in cfg.views]
     results = aggregate([r for r in records if r["noise"] is None], methods, cfg.bin_names)
@@ -144,4 +143,4 @@ def write_outputs(
     files += plot_metrics(results, cfg.bin_names, out) if methods else []
     if rows:
         files.append(render_grid([rows[i] for i in shown], methods, out / "qualitative.png"))
-    return results, per_object, robustness, methods, files
+    return results, per_object, robustness, files
