@@ -46,6 +46,8 @@
     fusion_joint_tolerance: 0.05 # [rad] finger motion beyond this starts a new grasp
     fusion_contact_tolerance: 0.005 # [m] contact motion (in the hand) beyond this does too
     fusion_carve_margin_voxels: 1.0 # the fused shape is cut to the views' hull grown by this; < 0: no cut
+    fusion_fill_min_views: 2    # where this many frames' object pixels are left uncovered by the
+                                # cut shape on crossing rays, the hull there is added; 0: no fill
     fusion_align_max_shift: 0.015 # [m] each frame's camera_T_root corrected across the line of
                                 # sight against its hand mask, at most this far; 0: no correction
     fusion_model_evidence: ""   # what the model reads: fused (every frame's masks) or reference

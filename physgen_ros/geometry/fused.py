@@ -100,7 +100,7 @@ def viewpoint_angle_deg(ref_T_frame: Any, target_ref: Any) -> float:
     return float(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))))
 
 
-def _frame_pixels(frame: FrameEvidence, placement: GridPlacement) -> tuple[np.ndarray, ...]:
+def frame_pixels(frame: FrameEvidence, placement: GridPlacement) -> tuple[np.ndarray, ...]:
     """Every reference voxel centre seen from ``frame``'s camera: ``(flat pixel index,
     inside the image and in front of the camera, camera z [m])``, each ``(R³,)``."""
     intr = frame.intrinsics
@@ -131,7 +131,7 @@ def _frame_voxel_classes(frame: FrameEvidence, placement: GridPlacement) -> np.n
     """``(R³,)`` uint8 class of every reference voxel centre in ``frame`` (``_OUTSIDE``: not
     in its image or at/behind its camera)."""
     classes = pixel_classes(frame.object_mask, frame.hand_mask, frame.intrinsics)
-    flat, inside, _ = _frame_pixels(frame, placement)
+    flat, inside, _ = frame_pixels(frame, placement)
     return np.where(inside, classes.ravel()[flat], _OUTSIDE).astype(np.uint8)
 
 
@@ -197,7 +197,7 @@ def in_front_of_hand(
         # only where the image shows the hand: behind the object the render's hand is hidden
         seen = (np.asarray(f.hand_mask) > 0) & ~(np.asarray(f.object_mask) > 0)
         depth = np.where(seen, np.asarray(f.hand_depth, dtype=np.float32), 0.0).ravel()
-        flat, inside, z = _frame_pixels(f, placement)
+        flat, inside, z = frame_pixels(f, placement)
         d = np.where(inside, depth[flat], 0.0)
         out |= (d > 0) & (z < d - margin)
     return out.reshape((placement.resolution,) * 3)

@@ -45,6 +45,13 @@ class FusionConfig:
     # trained on one view's evidence and does not obey another view's free space by itself.
     # One frame is never carved (the single-view path).
     carve_margin_voxels: float | None = 1.0
+    # the carve only removes; where the carved shape leaves object pixels of this many frames
+    # uncovered on crossing rays, the hull's voxels there are added (geometry.coverage:
+    # fill_uncovered). 2 frames triangulate a missing piece; 1 adds every uncovered ray's
+    # whole hull segment. On 48 grasp_val views with 3 frames (scripts/coverage_study.py),
+    # Voxel-IoU over the carved sample: +0.080 ± 0.023 with 1 (43 better, 5 worse), +0.080 ±
+    # 0.023 with 2 (46 better, none worse), +0.034 with 3. None: no fill. Needs the carve.
+    fill_min_views: int | None = 2
     # each fused frame's camera_T_root (the reference's too) corrected across the line of
     # sight against its hand mask before the frames are related (inference.frame_alignment):
     # a centimetre of hand-eye error carves the object wrongly; 0: no correction
@@ -71,6 +78,9 @@ class FusionConfig:
         m = self.carve_margin_voxels
         if m is not None and m < 0:
             raise ValueError(f"carve_margin_voxels must be ≥ 0 or None, got {m}")
+        v = self.fill_min_views
+        if v is not None and v < 1:
+            raise ValueError(f"fill_min_views must be ≥ 1 or None, got {v}")
 
 
 def _root_contacts(frame: PosedFrame) -> np.ndarray:

@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from physgen_ros.geometry.coverage import fill_silhouettes
 from physgen_ros.geometry.fused import (
     carve_free_space,
     fused_contacts,
@@ -320,6 +321,11 @@ class Reconstructor:
                 f.evidence(ref_T_f, f.hand_render()[1]) for f, ref_T_f in others]
             free |= in_front_of_hand(seen, placement, carve)
             sdf = carve_free_space(sdf, free, carve)
+            if fusion.fill_min_views is not None:
+                # behind an object pixel's ray the fingers are hull too (no view sees
+                # through them): the posed hand's volume is not the object's
+                sdf = fill_silhouettes(sdf, evidence, placement, ~free & (hand_sdf > 0),
+                                       fusion.fill_min_views)
         try:
             vertices, faces = sdf_to_mesh(sdf, placement)
         except ValueError as exc:

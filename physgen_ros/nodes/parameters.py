@@ -50,6 +50,7 @@ PARAMETERS: dict[str, Any] = {
     "fusion_joint_tolerance": 0.05,  # [rad] finger motion that starts a new grasp
     "fusion_contact_tolerance": 0.005,  # [m] contact motion in the hand that does too
     "fusion_carve_margin_voxels": 1.0,  # < 0: no carve of the fused shape
+    "fusion_fill_min_views": 2,  # uncovered object rays of this many frames are filled; 0: none
     "fusion_align_max_shift": 0.015,  # [m] each frame's pose corrected against its hand mask
     "fusion_model_evidence": "",  # fused / reference; empty: the checkpoint's (grasp_frames)
 }
@@ -66,6 +67,9 @@ def configure_reconstructor(rec: Reconstructor, p: Mapping[str, Any]) -> None:
         sampler = replace(sampler, precision=check_precision(str(p["precision"])))
     sampler = replace(sampler, guidance=replace(sampler.guidance, enabled=bool(p["guidance"])))
     carve = float(p["fusion_carve_margin_voxels"])
+    fill = int(p["fusion_fill_min_views"])
+    if fill < 0:
+        raise ValueError(f"fusion_fill_min_views must be ≥ 0 (0: no fill), got {fill}")
     fusion = FusionConfig(
         max_frames=int(p["fusion_max_frames"]),
         max_frame_age=float(p["fusion_max_frame_age"]),
@@ -73,6 +77,7 @@ def configure_reconstructor(rec: Reconstructor, p: Mapping[str, Any]) -> None:
         joint_tolerance=float(p["fusion_joint_tolerance"]),
         contact_tolerance=float(p["fusion_contact_tolerance"]),
         carve_margin_voxels=None if carve < 0 else carve,
+        fill_min_views=fill or None,
         align_max_shift_m=float(p["fusion_align_max_shift"]),
         model_evidence=str(p["fusion_model_evidence"]) or rec.cfg.fusion.model_evidence,
     )

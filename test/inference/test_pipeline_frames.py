@@ -51,7 +51,7 @@ def test_a_model_reading_the_reference_alone_is_only_carved_by_the_others(setup)
     rec, (ref, *others) = setup
     one = rec.reconstruct(ref)
     assert rec.cfg.fusion.model_evidence == "reference"  # the default: 1.0.0 trained on one view
-    three = rec.reconstruct(ref, frames=others)
+    three = rec.reconstruct(ref, frames=others, fusion=FusionConfig(fill_min_views=None))
     assert three.views == 3
     np.testing.assert_array_equal(three.lifted, one.lifted)  # what the model read
     # the same sample (same input, same seed), cut to the hull of all three views
@@ -113,6 +113,39 @@ def test_the_fused_shape_is_carved_to_the_visual_hull_of_the_frames(setup):
     assert (carved.sdf >= uncarved.sdf - 1e-6).all()  # carving only removes
     with pytest.raises(ValueError, match="margin"):
         FusionConfig(carve_margin_voxels=-1.0)
+
+
+def test_where_the_carved_shape_misses_two_views_silhouettes_the_hull_is_added(
+        setup, monkeypatch):
+    import physgen_ros.inference.pipeline as pipeline
+
+    rec, (ref, *others) = setup
+    # the tiny model's carved blob covers every silhouette; cut all of it but its lowest
+    # grid layers off after the carve, as a sample that falls short would be
+    cut = pipeline.carve_free_space
+
+    def carve_and_cut(sdf, free, margin):
+        out = cut(sdf, free, margin)
+        out[8:] = np.maximum(out[8:], 0.05)
+        return out
+
+    monkeypatch.setattr(pipeline, "carve_free_space", carve_and_cut)
+    short = rec.reconstruct(ref, frames=others, fusion=FusionConfig(fill_min_views=None))
+    filled = rec.reconstruct(ref, frames=others)  # the default: 2 frames' votes
+    assert rec.cfg.fusion.fill_min_views == 2
+    added = (filled.sdf < 0) & ~(short.sdf < 0)
+    assert added.sum() > 100 and (filled.sdf <= short.sdf + 1e-6).all()  # only added
+    free = _fused_free(rec, ref, others)
+    assert not (added & free).any()  # inside the views' hull
+    assert not (added & (filled.hand_sdf < 0)).any()  # and never inside the fingers
+    with pytest.raises(ValueError, match="fill_min_views"):
+        FusionConfig(fill_min_views=0)
+
+
+def _fused_free(rec, ref, others):
+    """The fused free channel: what some view saw through."""
+    return rec.reconstruct(ref, frames=others, fusion=replace(FUSED, fill_min_views=None)
+                           ).lifted[2].astype(bool)
 
 
 def test_each_frames_pose_is_corrected_against_its_hand_mask_before_fusing(setup):

@@ -84,3 +84,22 @@ def test_the_fusion_model_evidence_parameter_keeps_the_checkpoints_unless_set():
     assert configured("") == "fused" and configured("reference") == "reference"
     with pytest.raises(ValueError, match="model_evidence"):
         configured("all")
+
+
+def test_the_fusion_fill_parameter_sets_the_votes_and_zero_turns_it_off():
+    from types import SimpleNamespace
+
+    import pytest
+
+    from physgen_ros.inference.pipeline import ReconstructorConfig
+    from physgen_ros.nodes.parameters import PARAMETERS, configure_reconstructor
+
+    def configured(value: int) -> int | None:
+        rec = SimpleNamespace(cfg=ReconstructorConfig())
+        configure_reconstructor(rec, {**PARAMETERS, "fusion_fill_min_views": value})
+        return rec.cfg.fusion.fill_min_views
+
+    assert configured(PARAMETERS["fusion_fill_min_views"]) == 2
+    assert configured(1) == 1 and configured(0) is None
+    with pytest.raises(ValueError, match="fusion_fill_min_views"):
+        configured(-1)

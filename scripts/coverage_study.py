@@ -1,0 +1,72 @@
+"""Issue 28 lead: after the carve, how much of each fused view's object silhouette does the
+shape leave uncovered, and does growing the shape into those rays (inside the views' hull)
+raise Voxel-IoU? On a validation set only (never the test views):
+
+    python scripts/coverage_study.py datasets/grasp_val 48 > runs/coverage_study.log
+"""
+
+import json
+import sys
+
+import numpy as np
+import torch
+
+from physgen_ros.data.samples import sample_observation
+from physgen_ros.data.storage import ShardedDataset
+from physgen_ros.eval.multiview import GraspViews, frame_observations
+from physgen_ros.geometry.coverage import fill_uncovered, silhouette_coverage
+from physgen_ros.geometry.fused import fused_depth_band, fused_lifted_evidence, in_front_of_hand
+from physgen_ros.geometry.lifted import depth_anchor
+from physgen_ros.inference.pipeline import Reconstructor
+from physgen_ros.resources import default_checkpoint
+
+sys.path.insert(0, "scripts")
+from fusion_evidence_study import truth_occupancy
+
+
+def iou(a: np.ndarray, b: np.ndarray) -> float:
+    return float((a & b).sum() / max((a | b).sum(), 1))
+
+
+def main(folder: str, count: int, checkpoint: str | None = None) -> None:
+    torch.set_num_threads(1)
+    ds = ShardedDataset(folder)
+    views = GraspViews(ds)
+    rec = Reconstructor.from_checkpoint(checkpoint or default_checkpoint())
+    fusion = rec.cfg.fusion
+    grasps = [i for i in range(len(ds)) if ds.metadata(i).get("kind") == "grasp"]
+    rows = []
+    for i in grasps[:: max(1, len(grasps) // count)][:count]:
+        arrays, meta = ds[i]
+        obs = sample_observation(arrays, meta)
+        frames = frame_observations(ds, views.frames(i, 3), None, 0)
+        r = rec.reconstruct(obs, frames=frames)
+        ref, others, _ = rec.pose_frames(obs, frames, fusion)
+        placement = r.placement
+        evidence = [ref.evidence()] + [f.evidence(t) for f, t in others]
+        seen = [ref.evidence(depth=ref.hand_render()[1])] + [
+            f.evidence(t, f.hand_render()[1]) for f, t in others]
+        free = fused_lifted_evidence(evidence, placement)[2] > 0
+        free |= in_front_of_hand(seen, placement, fusion.carve_margin_voxels)
+        truth = truth_occupancy(placement.metric_points().reshape(-1, 3), meta)
+        truth = truth.reshape(r.sdf.shape)
+        occ = r.sdf < 0
+        row = {"i": i, "object": meta["object"]["instance_id"],
+               "cov": [round(c, 3) for c in silhouette_coverage(occ, evidence, placement)],
+               "carve": round(iou(occ, truth), 4),
+               "truth_cov": [round(c, 3) for c in
+                             silhouette_coverage(truth, evidence, placement)]}
+        band = fused_depth_band(seen, placement, depth_anchor(r.contact_points, ref.fingertips))
+        for m in (1, 2, 3):
+            filled = fill_uncovered(occ, evidence, placement, ~free, m)
+            row[f"fill{m}"] = round(iou(filled, truth), 4)
+            row[f"fill{m}_band"] = round(iou(occ | (filled & band), truth), 4)
+        rows.append(row)
+        print(json.dumps(row), flush=True)
+    keys = ["carve"] + [f"fill{m}{b}" for m in (1, 2, 3) for b in ("", "_band")]
+    print(json.dumps({"mean": {k: round(float(np.mean([r[k] for r in rows])), 4) for k in keys},
+                      "views": len(rows)}))
+
+
+if __name__ == "__main__":
+    main(sys.argv[1], int(sys.argv[2]), sys.argv[3] if len(sys.argv) > 3 else None)
