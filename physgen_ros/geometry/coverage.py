@@ -115,4 +115,11 @@ def fill_silhouettes(
     added = fill_uncovered(occ, frames, placement, hull, min_views) & ~occ
     if not added.any():
         return s.copy()
-    return np.minimum(s, occupancy_to_sdf(added)).astype(np.float32)
+    # the added voxels' SDF matters only where it can undercut S near its zero level: in
+    # their box grown by a few voxels (farther out S_added > 3 voxels), as in the carve
+    idx = np.argwhere(added)
+    lo, hi = np.maximum(idx.min(axis=0) - 3, 0), np.minimum(idx.max(axis=0) + 4, s.shape)
+    box = tuple(slice(a, b) for a, b in zip(lo, hi, strict=True))
+    out = s.copy()
+    out[box] = np.minimum(s[box], occupancy_to_sdf(added[box], voxel=2.0 / s.shape[0]))
+    return out
