@@ -362,6 +362,17 @@ def widen_lifted_inputs(model: FlowTransformer, state: dict[str, torch.Tensor]) 
     return {**state, LIFTED_FIRST_CONV: torch.cat([old, pad], dim=1)}
 
 
+def is_hand_stream_key(key: str) -> bool:
+    """Whether a state-dict key belongs to the hand/touch stream (its encoder and the
+    transformer's hand cross-attention)."""
+    return key.startswith("hand_encoder.") or ".hand_attn." in key or ".hand_norm." in key
+
+
+def is_lifted_stream_key(key: str) -> bool:
+    """Whether a state-dict key belongs to the lifted mask-evidence stream."""
+    return key.startswith("lifted_encoder.")
+
+
 def load_image_stream_state(model: FlowTransformer, state: dict[str, torch.Tensor]) -> None:
     """Load an image-only (vision-only or pretrain) state dict into a model with a hand stream.
 
@@ -372,8 +383,7 @@ def load_image_stream_state(model: FlowTransformer, state: dict[str, torch.Tenso
     result = model.load_state_dict(state, strict=False)
 
     def is_hand(k: str) -> bool:
-        return (k.startswith(("hand_encoder.", "lifted_encoder."))
-                or ".hand_attn." in k or ".hand_norm." in k)
+        return is_hand_stream_key(k) or is_lifted_stream_key(k)
 
     bad_missing = [k for k in result.missing_keys if not is_hand(k)]
     if bad_missing or result.unexpected_keys:

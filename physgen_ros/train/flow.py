@@ -55,7 +55,13 @@ from physgen_ros.inference.physics import (
     time_weighted_mean,
 )
 from physgen_ros.models.checkpoint import load_checkpoint
-from physgen_ros.models.flow import FlowTransformer, load_image_stream_state, widen_lifted_inputs
+from physgen_ros.models.flow import (
+    FlowTransformer,
+    is_hand_stream_key,
+    is_lifted_stream_key,
+    load_image_stream_state,
+    widen_lifted_inputs,
+)
 from physgen_ros.models.flow_condition import drop_condition
 from physgen_ros.models.flow_matching import estimate_x0, flow_loss, training_pair
 from physgen_ros.models.precision import autocast, check_precision
@@ -188,6 +194,15 @@ def build_flow_model(cfg: FlowTrainConfig, vae: StructureVAE) -> FlowTransformer
     if cfg.init_from is not None:
         init, _ = load_checkpoint(cfg.init_from, expected_kind="flow_transformer")
         mine, theirs = dataclasses.replace(model.cfg, hand=init.cfg.hand), init.cfg
+        state = init.state_dict()
+        if cfg.init_streams == "image":  # the hand/touch stream starts at its init
+            state = {k: v for k, v in state.items() if not is_hand_stream_key(k)}
+            if theirs.lifted and not mine.lifted:  # a model without the lifted stream
+                state = {k: v for k, v in state.items() if not is_lifted_stream_key(k)}
+                mine = dataclasses.replace(
+                    mine, lifted=True, lifted_channels=theirs.lifted_channels,
+                    lifted_resolution=theirs.lifted_resolution,
+                    lifted_depth_prior=theirs.lifted_depth_prior)
         if not theirs.lifted:  # a lifted stream may start (zero-initialised) on such a model
             mine = dataclasses.replace(mine, lifted=False, lifted_channels=theirs.lifted_channels,
                                        lifted_resolution=theirs.lifted_resolution,
@@ -201,7 +216,7 @@ def build_flow_model(cfg: FlowTrainConfig, vae: StructureVAE) -> FlowTransformer
                 f"the hand stream (was {theirs}, now {model.cfg}); use the same preset and sizes"
             )
         try:
-            load_image_stream_state(model, widen_lifted_inputs(model, init.state_dict()))
+            load_image_stream_state(model, widen_lifted_inputs(model, state))
         except RuntimeError as exc:  # shape mismatches
             raise ValueError(f"init_from {cfg.init_from}: {exc}") from exc
     return model

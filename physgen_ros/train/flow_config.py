@@ -27,6 +27,7 @@ from physgen_ros.train.config import (
 
 STAGES = ("pretrain", "finetune")
 ABLATIONS = ("full", "vision_only", "no_touch", "contact_only", "distance_only")
+INIT_STREAMS = ("all", "image")  # what of init_from starts the model (FlowTrainConfig)
 HAND_SDF_SOURCES = ("stored", "decoded")
 
 
@@ -197,7 +198,12 @@ class FlowTrainConfig:
 
     ``ablation``: null means ``vision_only`` in pretraining (the only valid one there) and
     ``full`` in finetuning. ``init_from``: a flow checkpoint folder whose image stream starts
-    the model (finetuning from pretraining); null starts from scratch.
+    the model (finetuning from pretraining); null starts from scratch. ``init_streams``:
+    ``all`` takes every stream ``init_from`` has that this model has too; ``image`` only its
+    image stream and, on a lifted model, its lifted stream: the hand/touch stream starts at
+    its (zero) init, so the variants of an ablation (issue 29) start from one and the same
+    model whatever streams they keep, and a model without the lifted stream (the paper's
+    configuration) can start from a lifted one.
     """
 
     out: str = "runs/flow"
@@ -208,6 +214,7 @@ class FlowTrainConfig:
     ablation: str | None = None
     vae: str = "runs/vae_small/model"
     init_from: str | None = None
+    init_streams: str = "all"
     pretrain_masks: bool = True
     precision: str = "auto"  # auto | fp32 | bf16 (autocast; see models/precision.py)
     data: FlowDataConfig = field(default_factory=FlowDataConfig)
@@ -221,6 +228,9 @@ class FlowTrainConfig:
         check_precision(self.precision)
         if self.stage not in STAGES:
             raise ValueError(f"stage must be one of {STAGES}, got {self.stage!r}")
+        if self.init_streams not in INIT_STREAMS:
+            raise ValueError(f"init_streams must be one of {INIT_STREAMS}, "
+                             f"got {self.init_streams!r}")
         if self.ablation is not None and self.ablation not in ABLATIONS:
             raise ValueError(f"ablation must be one of {ABLATIONS} or null, got {self.ablation!r}")
         if self.stage == "pretrain" and self.ablation not in (None, "vision_only"):

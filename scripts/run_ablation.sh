@@ -1,0 +1,21 @@
+#!/usr/bin/env bash
+# Issue 29: the four variants of config/train_flow_ablation.yaml one after another, each from
+# the 0.9.1 teacher's image stream, on one core; resumable (rerun it: finished runs return at
+# once, a run cut off resumes from its last checkpoint). Then ships each into
+# runs/stage_a_ablation_V with the teacher's sampler (25 steps, CFG) and the shipped distilled
+# guidance decoder: the same guidance for all four.
+#   nohup scripts/run_ablation.sh > runs/run_ablation.log 2>&1 &
+set -eu
+cd "$(dirname "$0")/.." && source .venv/bin/activate
+export OMP_NUM_THREADS=1
+scripts/teacher_flow.sh
+physgen train encode --config config/train_flow_ablation.yaml
+for V in full no_touch vision_only paper; do
+  # shellcheck disable=SC2046
+  nice -n 5 physgen train flow --config config/train_flow_ablation.yaml \
+    $(python -m physgen_ros.train.ablation_variants $V) >> runs/flow_ablation_$V.log 2>&1
+  [ -d runs/stage_a_ablation_$V ] || physgen train ship --vae physgen_ros/weights/stage_a/vae \
+    --flow runs/flow_ablation_$V/model --out runs/stage_a_ablation_$V \
+    --inference config/stage_a_inference.yaml --version 0.0.0-ablation-$V \
+    --guidance-decoder physgen_ros/weights/stage_a/guidance_decoder
+done
