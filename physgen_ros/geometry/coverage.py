@@ -11,11 +11,13 @@ centres projected into the image leave gaps between them at the full resolution,
 "covered" means that some occupied voxel centre falls in the block, and an "object block"
 is one at least half of whose pixels are object.
 
-:func:`grow_to_silhouettes` adds voxels one layer at a time: a voxel is added when it
-touches the shape (6-neighbourhood), lies inside the hull (no view saw through it), and is
-on an uncovered object block of some frame. Growing from the shape outward fills a missing
-piece where it is nearest to what the model made, and the hull keeps every addition
-consistent with every view's background.
+:func:`fill_uncovered` adds the hull's voxels (what no view saw through) that lie on the
+uncovered rays of at least ``min_views`` frames: two frames' rays cross where the missing
+piece is, so two votes triangulate it, and the hull keeps every addition consistent with
+every view's background. Growing the shape from its surface outward instead (a voxel layer
+at a time, only next to the shape) was tried first and added little: a missing piece is
+often not next to what the model made (48 grasp_val views: +0.009 Voxel-IoU after 8 layers,
+against +0.080 for two votes; ``scripts/coverage_study.py``).
 """
 
 from __future__ import annotations
@@ -23,11 +25,19 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
+from scipy import ndimage
 
 from physgen_ros.geometry.fused import FrameEvidence, frame_pixels, occupancy_to_sdf
 from physgen_ros.geometry.grid import GridPlacement
 
 BLOCK_VOXELS = 1.5  # a block's side in projected voxel widths
+# an added piece that does not touch the shape is kept only from this many voxels on: two
+# views' uncovered rays also cross in small specks away from the object (a mask edge, a
+# pose error). On 48 grasp_val views with 3 frames dropping them left Voxel-IoU as it was
+# (0.3648 → 0.3649) and cut the pieces a reconstruction falls into from 4.4 to 2.4 on average
+# (8 voxels: 2.9; 16: 2.7)
+MIN_PIECE_VOXELS = 32
+_NEIGHBOURS = np.ones((3, 3, 3), bool)  # 26-connectivity
 
 
 def _frame_blocks(frame: FrameEvidence, placement: GridPlacement):
@@ -97,7 +107,23 @@ def fill_uncovered(
     if min_views < 1:
         raise ValueError(f"min_views must be ≥ 1, got {min_views}")
     votes = uncovered_rays(occ, frames, placement).sum(axis=0)
-    return occ | (hull & (votes >= min_views))
+    return occ | drop_specks(hull & (votes >= min_views) & ~occ, occ)
+
+
+def drop_specks(added: np.ndarray, occupied: np.ndarray,
+                min_voxels: int = MIN_PIECE_VOXELS) -> np.ndarray:
+    """``added`` ((R, R, R) bool) without its 26-connected pieces that neither touch
+    ``occupied`` nor reach ``min_voxels`` voxels."""
+    labels, n = ndimage.label(added, _NEIGHBOURS)
+    if n == 0:
+        return added.copy()
+    sizes = np.bincount(labels.ravel(), minlength=n + 1)
+    near = ndimage.binary_dilation(occupied, _NEIGHBOURS)
+    touching = np.zeros(n + 1, bool)
+    touching[np.unique(labels[near & added])] = True
+    keep = touching | (sizes >= min_voxels)
+    keep[0] = False
+    return keep[labels]
 
 
 def fill_silhouettes(

@@ -116,3 +116,20 @@ def test_bad_arguments_are_refused():
         fill_uncovered(_ball(), frames, PLACEMENT, np.ones((4, 4, 4), bool))
     with pytest.raises(ValueError, match="min_views"):
         fill_uncovered(_ball(), frames, PLACEMENT, np.ones_like(_ball()), 0)
+
+
+def test_a_small_added_piece_away_from_the_shape_is_dropped_and_the_rest_kept():
+    from physgen_ros.geometry.coverage import MIN_PIECE_VOXELS, drop_specks
+
+    occ = np.zeros((24, 24, 24), bool)
+    occ[4:10, 4:10, 4:10] = True  # the shape
+    added = np.zeros_like(occ)
+    added[10, 4:6, 4:6] = True  # 4 voxels, touching the shape: kept
+    added[16:17, 16:18, 16:18] = True  # 4 voxels, alone: dropped
+    added[14:18, 2:6, 14:16] = True  # 32 voxels, alone: kept
+    assert added[14:18, 2:6, 14:16].sum() == MIN_PIECE_VOXELS
+    out = drop_specks(added, occ)
+    assert out[10, 4:6, 4:6].all() and out[14:18, 2:6, 14:16].all()
+    assert not out[16:17, 16:18, 16:18].any()
+    assert out.sum() == added.sum() - 4
+    assert not drop_specks(np.zeros_like(occ), occ).any()
