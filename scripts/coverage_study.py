@@ -1,8 +1,14 @@
-"""Issue 28 lead: after the carve, how much of each fused view's object silhouette does the
-shape leave uncovered, and does growing the shape into those rays (inside the views' hull)
-raise Voxel-IoU? On a validation set only (never the test views):
+"""Issue 28: after the carve, how much of each fused view's object silhouette does the
+shape leave uncovered, and does filling the hull on the uncovered rays (geometry/coverage.py)
+raise Voxel-IoU? By the number of frames whose uncovered rays must cross (1, 2, 3), and with
+the fill cut to the fused depth band. On a validation set only (never the test views):
 
     python scripts/coverage_study.py datasets/grasp_val 48 > runs/coverage_study.log
+
+On 48 grasp_val views with 3 frames (2026-12-21, before the speck drop, which left the mean
+as it was): carved 0.2849; fill with 1 vote 0.3653 (43 better, 5 worse), 2 votes 0.3643
+(46 better, none worse), 3 votes 0.3190; cut to the band 0.3339 / 0.3289: the band cuts
+objects long along a ray. Two votes ship (FusionConfig.fill_min_views).
 """
 
 import json
