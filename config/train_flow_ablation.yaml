@@ -33,8 +33,9 @@ data:
   encode_batch_size: 8
 optim:
   lr: 1.0e-4
-  # the streams that start at zero learn at the from-scratch pace (as in the teacher's
-  # finetuning pieces, where the lifted stream started at zero)
+  # the hand/touch encoder starts at zero and learns at 5× (as the lifted stream did in the
+  # teacher's finetuning pieces); the blocks' hand cross-attention, also at zero, at the base
+  # rate (lr_scale_prefixes match the start of a parameter's name)
   lr_scale_prefixes: [hand_encoder.]
   lr_scale: 5.0
   betas: [0.9, 0.999]
