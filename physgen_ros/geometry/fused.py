@@ -102,7 +102,18 @@ def viewpoint_angle_deg(ref_T_frame: Any, target_ref: Any) -> float:
 
 def frame_pixels(frame: FrameEvidence, placement: GridPlacement) -> tuple[np.ndarray, ...]:
     """Every reference voxel centre seen from ``frame``'s camera: ``(flat pixel index,
-    inside the image and in front of the camera, camera z [m])``, each ``(R³,)``."""
+    inside the image and in front of the camera, camera z [m])``, each ``(R³,)``. Kept on
+    ``frame`` for the last ``placement`` object it was asked for: the fused evidence, the
+    hand's free space and the silhouette fill of one reconstruction all read it."""
+    cached = frame.__dict__.get("_pixels")
+    if cached is not None and cached[0] is placement:
+        return cached[1]
+    out = _project_grid(frame, placement)
+    object.__setattr__(frame, "_pixels", (placement, out))
+    return out
+
+
+def _project_grid(frame: FrameEvidence, placement: GridPlacement) -> tuple[np.ndarray, ...]:
     intr = frame.intrinsics
     frame_T_ref = np.eye(4) if frame.ref_T_frame is None else np.linalg.inv(
         check_transform(frame.ref_T_frame, "ref_T_frame"))

@@ -315,16 +315,17 @@ class Reconstructor:
         if others and carve is not None:
             # the views' hull: what any view saw through, and the space between each camera
             # and the fingers it sees (the posed hand's depth, one render a frame)
-            free = (lifted if lifted is not None and model_reads_all
-                    else fused_lifted_evidence(evidence, placement))[2] > 0
+            # (one evidence object a frame from here on: each projects the grid once)
             seen = [ref.evidence(depth=ref.hand_render()[1])] + [
                 f.evidence(ref_T_f, f.hand_render()[1]) for f, ref_T_f in others]
+            free = (lifted if lifted is not None and model_reads_all
+                    else fused_lifted_evidence(seen, placement))[2] > 0
             free |= in_front_of_hand(seen, placement, carve)
             sdf = carve_free_space(sdf, free, carve)
             if fusion.fill_min_views is not None:
                 # behind an object pixel's ray the fingers are hull too (no view sees
                 # through them): the posed hand's volume is not the object's
-                sdf = fill_silhouettes(sdf, evidence, placement, ~free & (hand_sdf > 0),
+                sdf = fill_silhouettes(sdf, seen, placement, ~free & (hand_sdf > 0),
                                        fusion.fill_min_views)
         try:
             vertices, faces = sdf_to_mesh(sdf, placement)
