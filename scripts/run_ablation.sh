@@ -11,7 +11,7 @@ export OMP_NUM_THREADS=1
 # one data set for all four: the three training sets complete, and the procedural one at its
 # shard 0 (75 objects), as when the variants were planned
 complete() {  # folder, shards it must have
-  n=$(ls "datasets/$1"/shard_*.npz 2>/dev/null | wc -l)
+  n=$(ls "datasets/$1"/shard_[0-9][0-9][0-9][0-9][0-9].npz 2>/dev/null | wc -l)
   if [ "$n" -ne "$2" ]; then echo "datasets/$1 has $n shards, not $2: finish it first" >&2; exit 1; fi
 }
 complete grasp_train_s6 75
