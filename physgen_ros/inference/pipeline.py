@@ -16,8 +16,9 @@ Steps (paper: "Real-world Dataset" for the placement, "Physical guidance at infe
 
 Several frames of one grasp (``frames``): each is validated and posed the same way
 (``inference.frames``); the newest places the grid, and every frame's mask evidence and
-contacts reach it through the hand root (``geometry.fused``). The pose convention of the
-result: ``inference.reconstruction``.
+contacts reach it through the hand root (``geometry.fused``); the sample is cut to the views'
+hull and filled where two views' silhouettes are left uncovered (``geometry.coverage``). The
+pose convention of the result: ``inference.reconstruction``.
 """
 
 from __future__ import annotations
