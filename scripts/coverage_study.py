@@ -13,21 +13,16 @@ objects long along a ray. Two votes ship (FusionConfig.fill_min_views).
 
 import json
 import sys
+from dataclasses import replace
 
 import numpy as np
-import torch
 
-from physgen_ros.data.samples import sample_observation
-from physgen_ros.data.storage import ShardedDataset
-from physgen_ros.eval.multiview import GraspViews, frame_observations
 from physgen_ros.geometry.coverage import fill_uncovered, silhouette_coverage
 from physgen_ros.geometry.fused import fused_depth_band, fused_lifted_evidence, in_front_of_hand
 from physgen_ros.geometry.lifted import depth_anchor
-from physgen_ros.inference.pipeline import Reconstructor
-from physgen_ros.resources import default_checkpoint
 
 sys.path.insert(0, "scripts")
-from fusion_evidence_study import truth_occupancy
+from fusion_evidence_study import truth_occupancy, validation_views
 
 
 def iou(a: np.ndarray, b: np.ndarray) -> float:
@@ -35,18 +30,13 @@ def iou(a: np.ndarray, b: np.ndarray) -> float:
 
 
 def main(folder: str, count: int, checkpoint: str | None = None) -> None:
-    torch.set_num_threads(1)
-    ds = ShardedDataset(folder)
-    views = GraspViews(ds)
-    rec = Reconstructor.from_checkpoint(checkpoint or default_checkpoint())
+    items = validation_views(folder, count, checkpoint)
+    rec = next(items)
     fusion = rec.cfg.fusion
-    grasps = [i for i in range(len(ds)) if ds.metadata(i).get("kind") == "grasp"]
     rows = []
-    for i in grasps[:: max(1, len(grasps) // count)][:count]:
-        arrays, meta = ds[i]
-        obs = sample_observation(arrays, meta)
-        frames = frame_observations(ds, views.frames(i, 3), None, 0)
-        r = rec.reconstruct(obs, frames=frames)
+    for i, meta, obs, frames in items:
+        # the carved sample the fill starts from (the pipeline's default fills it already)
+        r = rec.reconstruct(obs, frames=frames, fusion=replace(fusion, fill_min_views=None))
         ref, others, _ = rec.pose_frames(obs, frames, fusion)
         placement = r.placement
         evidence = [ref.evidence()] + [f.evidence(t) for f, t in others]
@@ -64,7 +54,7 @@ def main(folder: str, count: int, checkpoint: str | None = None) -> None:
                              silhouette_coverage(truth, evidence, placement)]}
         band = fused_depth_band(seen, placement, depth_anchor(r.contact_points, ref.fingertips))
         for m in (1, 2, 3):
-            filled = fill_uncovered(occ, evidence, placement, ~free, m)
+            filled = fill_uncovered(occ, evidence, placement, ~free & (r.hand_sdf > 0), m)
             row[f"fill{m}"] = round(iou(filled, truth), 4)
             row[f"fill{m}_band"] = round(iou(occ | (filled & band), truth), 4)
         rows.append(row)

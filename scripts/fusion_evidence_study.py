@@ -35,20 +35,28 @@ def truth_occupancy(rec_points: np.ndarray, meta: dict) -> np.ndarray:
     return inside
 
 
-def main(folder: str, count: int, checkpoint: str | None = None) -> None:
+def validation_views(folder: str, count: int, checkpoint: str | None = None):
+    """The Reconstructor (one torch thread), then ``count`` grasp views of ``folder`` spread
+    over it, each as ``(index, meta, observation, its next two frames)``."""
     torch.set_num_threads(1)
     ds = ShardedDataset(folder)
     views = GraspViews(ds)
-    rec = Reconstructor.from_checkpoint(checkpoint or default_checkpoint())
+    yield Reconstructor.from_checkpoint(checkpoint or default_checkpoint())
+    grasps = [i for i in range(len(ds)) if ds.metadata(i).get("kind") == "grasp"]
+    for i in grasps[:: max(1, len(grasps) // count)][:count]:
+        arrays, meta = ds[i]
+        yield i, meta, sample_observation(arrays, meta), frame_observations(
+            ds, views.frames(i, 3), None, 0)
+
+
+def main(folder: str, count: int, checkpoint: str | None = None) -> None:
+    items = validation_views(folder, count, checkpoint)
+    rec = next(items)
     base = rec.cfg.fusion
     variants = {"1v": None, "fused+carve": replace(base, model_evidence="fused"),
                 "ref+carve": replace(base, model_evidence="reference")}
-    grasps = [i for i in range(len(ds)) if ds.metadata(i).get("kind") == "grasp"]
     rows = []
-    for i in grasps[:: max(1, len(grasps) // count)][:count]:
-        arrays, meta = ds[i]
-        obs = sample_observation(arrays, meta)
-        frames = frame_observations(ds, views.frames(i, 3), None, 0)
+    for i, meta, obs, frames in items:
         row = {"i": i, "object": meta["object"]["instance_id"],
                "occlusion": round(float(meta["occlusion_ratio"]), 2)}
         for name, fusion in variants.items():

@@ -5,7 +5,7 @@ back (both views' rays cross there) and nothing else."""
 
 import numpy as np
 import pytest
-from closed_forms import sphere_mask
+from closed_forms import camera_looking_at_origin, sphere_mask
 
 from physgen_ros.geometry.camera import Intrinsics
 from physgen_ros.geometry.coverage import fill_silhouettes, fill_uncovered, silhouette_coverage
@@ -16,7 +16,6 @@ from physgen_ros.geometry.fused import (
     relative_pose,
 )
 from physgen_ros.geometry.grid import GridPlacement
-from physgen_ros.geometry.render import look_at
 
 INTR = Intrinsics.from_fov(160, 120, 60.0)
 RADIUS = 0.05
@@ -24,9 +23,7 @@ DIST = 0.4
 RES = 32
 
 
-def _camera_T_root(eye) -> np.ndarray:
-    """A camera at ``eye`` (root frame, m) looking at the root's origin, where the ball is."""
-    return np.linalg.inv(look_at(np.asarray(eye, float), np.zeros(3), up=(0.0, 0.0, 1.0)))
+_camera_T_root = camera_looking_at_origin
 
 
 REF = _camera_T_root([0.0, -DIST, 0.0])

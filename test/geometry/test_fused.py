@@ -4,7 +4,7 @@ free; one frame is today's single-view volume; contacts of one grasp seen twice 
 
 import numpy as np
 import pytest
-from closed_forms import sphere_mask
+from closed_forms import camera_looking_at_origin, sphere_mask
 
 from physgen_ros.geometry.camera import Intrinsics
 from physgen_ros.geometry.fused import (
@@ -16,16 +16,13 @@ from physgen_ros.geometry.fused import (
 )
 from physgen_ros.geometry.grid import GridPlacement
 from physgen_ros.geometry.lifted import PIXEL_FREE, lifted_evidence, pixel_classes, point_pixels
-from physgen_ros.geometry.render import look_at
 
 INTR = Intrinsics.from_fov(160, 120, 60.0)
 RADIUS = 0.05
 DIST = 0.4
 
 
-def _camera_T_root(eye) -> np.ndarray:
-    """A camera at ``eye`` (root frame, m) looking at the root's origin, where the sphere is."""
-    return np.linalg.inv(look_at(np.asarray(eye, float), np.zeros(3), up=(0.0, 0.0, 1.0)))
+_camera_T_root = camera_looking_at_origin
 
 
 def _sphere_frame(camera_T_root: np.ndarray, camera_ref_T_root: np.ndarray) -> FrameEvidence:
