@@ -15,18 +15,19 @@ methods: [ours, ours_no_guidance, ours_no_touch, ours_no_hand, ours_vision_only,
 checkpoint: null                 # null: the shipped Stage A model
 bins: 5
 k: 1
-# Ablations (Table 4 analogue): method name → Stage A folder (`physgen train ship`), each
-# evaluated like `ours`; a folder that does not exist is skipped and listed in meta.json.
-# All six are finetuned from the same pretrained model with the same 400-step recipe
-# (docs/history/training_log.md, "Ablation variants"); `full_400` is the equal-budget
-# control the ablations compare against (the shipped `ours` finetuned 2100 steps).
+# Ablations (Table 4 analogue, issue 29): method name → Stage A folder (`physgen train ship`),
+# each evaluated like `ours` without the inputs its model was trained without
+# (eval/predict.py trained_without); a folder that does not exist is skipped and listed in
+# meta.json. The four were trained with one recipe from one model
+# (config/train_flow_ablation.yaml, scripts/run_ablation.sh) and are teachers (25 steps,
+# CFG 2): compare them with each other and with `teacher_091`, the model they start from.
+# Their clean run alone: config/eval_ablation.yaml.
 variants:
-  full_400: runs/stage_a_s400_full
-  vision_only: runs/stage_a_s400_vision_only
-  no_touch: runs/stage_a_s400_no_touch
-  contact_only: runs/stage_a_s400_contact_only
-  distance_only: runs/stage_a_s400_distance_only
-  no_physics: runs/stage_a_s400_no_physics
+  full: runs/stage_a_ablation_full
+  no_touch: runs/stage_a_ablation_no_touch
+  vision_only: runs/stage_a_ablation_vision_only
+  paper: runs/stage_a_ablation_paper
+  teacher_091: runs/stage_a_teacher091
 # Robustness: each setting reruns `noise_methods` on perturbed inputs (eval/noise.py); the
 # ground truth stays clean. tactile / hand_eye magnitudes in metres, mask in pixels.
 noise:

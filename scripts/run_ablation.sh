@@ -5,6 +5,9 @@
 # runs/stage_a_ablation_V with the teacher's sampler (25 steps, CFG) and the shipped distilled
 # guidance decoder: the same guidance for all four.
 #   nohup scripts/run_ablation.sh > runs/run_ablation.log 2>&1 &
+# or some of them, e.g. two at once on two cores:
+#   nohup scripts/run_ablation.sh full vision_only > runs/run_ablation_a.log 2>&1 &
+#   nohup scripts/run_ablation.sh no_touch paper > runs/run_ablation_b.log 2>&1 &
 set -eu
 cd "$(dirname "$0")/.." && source .venv/bin/activate
 export OMP_NUM_THREADS=1
@@ -19,7 +22,8 @@ complete grasp_train_kit_s6 113
 complete grasp_train_contactdb_s6 39
 scripts/teacher_flow.sh
 physgen train encode --config config/train_flow_ablation.yaml
-for V in full no_touch vision_only paper; do
+VARIANTS="${*:-full no_touch vision_only paper}"
+for V in $VARIANTS; do
   # shellcheck disable=SC2046
   nice -n 5 physgen train flow --config config/train_flow_ablation.yaml \
     $(python -m physgen_ros.train.ablation_variants $V) >> runs/flow_ablation_$V.log 2>&1

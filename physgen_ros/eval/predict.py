@@ -153,6 +153,21 @@ def physics_metrics(pred: Prediction, contacts: np.ndarray) -> dict[str, float]:
     return out
 
 
+def trained_without(reconstructor: Any) -> tuple[str, ...]:
+    """The inputs (``Reconstructor.reconstruct``'s ``drop``) a variant's flow model was
+    trained without, which the evaluation leaves out for it too: a no-touch model is
+    evaluated as if no tactile source were connected (no touch tensor, no contact term in
+    its guidance), a vision-only one also without the hand stream (its model has none), as
+    the inference-time ablations of the same names (``INPUT_DROPS``). The paper's variants
+    see only what they were trained on; proprioception still places the grid and guides
+    L_NI, as for ``ours_vision_only`` (without it nothing is metric). Models that read a
+    part of T (contact-only, distance-only) keep every input."""
+    hand = reconstructor.flow.cfg.hand
+    if not hand.enabled:
+        return ("hand", "touch")
+    return ("touch",) if hand.touch == "none" else ()
+
+
 def load_variants(
     cfg: Any, given: Mapping[str, Any] | None = None, progress: bool = False
 ) -> tuple[dict[str, Any], dict[str, str]]:

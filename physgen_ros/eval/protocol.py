@@ -13,7 +13,9 @@ frame and compared with the ground-truth mesh at its true pose (``camera_T_objec
 - ``ours_no_touch``, ``ours_no_hand``, ``ours_vision_only`` — the same model with touch, its
   hand stream, or both left out at test time (:data:`~physgen_ros.eval.config.INPUT_DROPS`);
 - each entry of ``variants`` (ablations as trained checkpoints, e.g. ``vision_only``) — its
-  own Stage A folder, evaluated like ``ours`` (guidance as configured in that folder). A
+  own Stage A folder, evaluated like ``ours`` (guidance as configured in that folder) with
+  the inputs its model was trained without left out as well
+  (:func:`~physgen_ros.eval.predict.trained_without`: a no-touch model gets no touch). A
   folder that does not exist is skipped, the reason recorded, like a model method without a
   model.
 
@@ -71,6 +73,7 @@ from physgen_ros.eval.predict import (
     physics_metrics,
     predict_baseline,
     predict_model,
+    trained_without,
 )
 from physgen_ros.eval.qualitative import QualitativeRow, pick_spread
 from physgen_ros.eval.records import RecordLog, new_record, write_outputs
@@ -187,7 +190,7 @@ def run_eval(
         "ours": (reconstructor, True, ()),
         "ours_no_guidance": (reconstructor, False, ()),
         **{name: (reconstructor, True, drop) for name, drop in INPUT_DROPS.items()},
-        **{name: (rec, True, ()) for name, rec in variant_models.items()},
+        **{name: (rec, True, trained_without(rec)) for name, rec in variant_models.items()},
     }
 
     ds = ShardedDataset(cfg.test)
@@ -297,7 +300,8 @@ def run_eval(
     if shard is not None:
         return {"records": records, "files": []}
     results, per_object, robustness, files = write_outputs(
-        out, cfg, methods, records, skipped, len(indices), rows, shown
+        out, cfg, methods, records, skipped, len(indices), rows, shown,
+        {m: runners[m][2] for m in methods if m in runners and runners[m][2]},
     )
     return {
         "results": results,

@@ -8,6 +8,7 @@ plots and the qualitative sheet (:func:`write_outputs`). The protocol that makes
 from __future__ import annotations
 
 import json
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -95,9 +96,11 @@ def write_outputs(
     samples: int,
     rows: dict[int, QualitativeRow],
     shown: list[int],
+    dropped: Mapping[str, Sequence[str]] | None = None,
 ) -> tuple[dict, dict, dict, list[Path]]:
     """Aggregate ``records`` of ``methods`` (each run at every ``cfg.views``) and write the
-    run's files into ``out``; return (results, per_object, robustness, the files written)."""
+    run's files into ``out``; return (results, per_object, robustness, the files written).
+    ``dropped``: method → the inputs it left out, for ``meta.json``."""
     base_methods = methods
     methods = [view_method(m, n) for m in base_methods for n in cfg.views]
     results = aggregate([r for r in records if r["noise"] is None], methods, cfg.bin_names)
@@ -124,6 +127,8 @@ def write_outputs(
                     "config": cfg.to_dict(),
                     "methods": methods,
                     "skipped": skipped,
+                    # the inputs each model method left out (INPUT_DROPS, trained_without)
+                    "dropped_inputs": dict(dropped or {}),
                     "samples": samples,
                     "bins": cfg.bin_names,
                     "noise": [n.name for n in cfg.noise],

@@ -23,7 +23,7 @@ from physgen_ros.eval.qualitative import CELL_PX, pick_spread
 from physgen_ros.eval.report import TABLE_METRICS
 from physgen_ros.models.checkpoint import save_checkpoint
 from physgen_ros.models.flow import FlowTransformer
-from physgen_ros.models.flow_config import flow_tiny
+from physgen_ros.models.flow_config import flow_tiny, with_ablation
 from physgen_ros.models.vae import StructureVAE, vae_tiny
 from physgen_ros.resources import config_path
 
@@ -268,6 +268,33 @@ def test_the_inference_time_ablations_drop_their_inputs(grasp_dir, tmp_path):
     assert all(r["valid"] for r in out["records"])
     ablation = (tmp_path / "tables.md").read_text().split("## Ablations")[1].split("\n## ")[0]
     assert all(f"| {m} |" in ablation for m in methods)
+
+
+def test_a_trained_variant_is_evaluated_without_the_inputs_it_was_trained_without(
+        grasp_dir, tmp_path):
+    torch.set_num_threads(1)
+    drops = {}
+
+    def variant(ablation):
+        rec = blob_reconstructor(0)
+        if ablation is not None:
+            rec.flow = FlowTransformer(with_ablation(flow_tiny(), ablation))
+        reconstruct = rec.reconstruct
+        rec.reconstruct = lambda *a, drop=(), **kw: drops.setdefault(
+            ablation, tuple(drop)) and None or reconstruct(*a, drop=drop, **kw)
+        return rec
+
+    names = {"full": None, "no_touch": "no_touch", "vision_only": "vision_only",
+             "contact_only": "contact_only"}
+    cfg = EvalConfig(test=str(grasp_dir), max_samples=1, seeds=(0,), methods=("baseline",),
+                     variants={n: "given in the call" for n in names}, qualitative=0,
+                     metric_kwargs=QUICK_METRICS)
+    out = run_eval(cfg, tmp_path, variants={n: variant(a) for n, a in names.items()})
+    assert drops == {None: (), "no_touch": ("touch",), "vision_only": ("hand", "touch"),
+                     "contact_only": ()}
+    assert all(r["valid"] for r in out["records"])
+    meta = json.loads((tmp_path / "meta.json").read_text())
+    assert meta["dropped_inputs"] == {"no_touch": ["touch"], "vision_only": ["hand", "touch"]}
 
 
 def test_the_eval_presets_load():
