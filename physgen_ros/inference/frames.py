@@ -70,13 +70,15 @@ class PosedFrame:
     hand_vertices: np.ndarray  # (V, 3) the posed hand mesh, camera frame [m]
     contacts: np.ndarray  # (K, 3) camera frame [m]; empty: none
     hand_mesh: trimesh.Trimesh | None = None  # the posed hand, camera frame [m]
+    hand_items: tuple[SceneItem, ...] = ()  # the same hand as its links (hand_scene_items)
 
     def hand_render(self) -> tuple[np.ndarray, np.ndarray]:
         """(mask, depth) of the posed hand alone at this frame's believed pose: one render,
         kept (the pose correction and the carve both read it)."""
         cached = self.__dict__.get("_hand_render")
         if cached is None:
-            out = render(self.obs.intrinsics, [SceneItem(self.hand_mesh, np.eye(4), "hand")])
+            items = self.hand_items or (SceneItem(self.hand_mesh, np.eye(4), "hand"),)
+            out = render(self.obs.intrinsics, list(items))
             cached = (out.hand_mask, out.depth)
             object.__setattr__(self, "_hand_render", cached)
         return cached
@@ -125,6 +127,18 @@ def observation_contacts(
     return np.zeros((0, 3))
 
 
+def hand_scene_items(hand: HandModel, link_tfs: Mapping[str, torch.Tensor]
+                     ) -> tuple[SceneItem, ...]:
+    """The posed hand as one render item per link: the link's own mesh (the same trimesh
+    object every call, so embree's BVH of it is built once per process) at its camera pose.
+    Rendering the merged posed mesh instead builds a BVH of all its faces (40 882 for the
+    iCub hand) for every frame: ~190-300 ms a render against ~60-85 ms per link, the same
+    mask and depth within 2e-6 m (measured on the 2-core EPYC under load, issue 28's next
+    saving; test/inference/test_frames.py)."""
+    return tuple(SceneItem(mesh, link_tfs[name].detach().numpy(), "hand")
+                 for name, mesh in hand.link_meshes.items())
+
+
 def pose_frame(hand: HandModel, sensors: HandSensors | None, obs: Observation) -> PosedFrame:
     """Validate ``obs`` and pose its hand (module docstring); raises ``ValueError``."""
     rgb, obj_mask, camera_T_root = _check_images(obs)
@@ -138,9 +152,10 @@ def pose_frame(hand: HandModel, sensors: HandSensors | None, obs: Observation) -
             "the hand pose puts the hand at or behind the camera (z ≤ 1 cm): check "
             "camera_T_root / the mount and calibration"
         )
+    items = hand_scene_items(hand, link_tfs)
     hand_mask, rendered = obs.hand_mask, None
     if hand_mask is None:
-        out = render(obs.intrinsics, [SceneItem(hand_mesh, np.eye(4), "hand")])
+        out = render(obs.intrinsics, list(items))
         hand_mask, rendered = out.hand_mask, (out.hand_mask, out.depth)
     hand_mask = np.asarray(hand_mask).astype(bool)
     if hand_mask.shape != obj_mask.shape:
@@ -149,7 +164,7 @@ def pose_frame(hand: HandModel, sensors: HandSensors | None, obs: Observation) -
         )
     contacts = observation_contacts(obs, hand, sensors, link_tfs)
     posed = PosedFrame(obs, rgb, obj_mask, hand_mask, camera_T_root, q, tips,
-                       np.asarray(hand_mesh.vertices), contacts, hand_mesh)
+                       np.asarray(hand_mesh.vertices), contacts, hand_mesh, items)
     if rendered is not None:  # the render that made the mask is the one hand_render keeps
         object.__setattr__(posed, "_hand_render", rendered)
     return posed
