@@ -47,8 +47,17 @@ def _cmd_eval(args: argparse.Namespace) -> int:
             print(f"physgen eval: --shard wants I/N, got {args.shard!r}", file=sys.stderr)
             return 2
         shard = (i, n)
+    if args.reuse:
+        from physgen_ros.eval.records import reusable_records
+
+        try:
+            n = len(reusable_records(cfg, Path(args.reuse)))
+        except (FileNotFoundError, ValueError) as exc:
+            print(f"physgen eval: --reuse: {exc}", file=sys.stderr)
+            return 2
+        print(f"physgen eval: reusing {n} records of {args.reuse}", file=sys.stderr)
     result = run_eval(cfg, args.out, reconstructor=reconstructor, progress=True, shard=shard,
-                      mesh_folder=args.mesh_folder)
+                      mesh_folder=args.mesh_folder, reuse=args.reuse)
     if shard is not None:
         print(json.dumps({"shard": args.shard, "records": len(result["records"])}))
         return 0
@@ -118,6 +127,10 @@ def add_eval(sub: argparse._SubParsersAction) -> None:
                     help="where a mesh-folder test set's meshes are now, if they moved")
     ev.add_argument("--checkpoint", default=None,
                     help="a Stage A folder for the model methods (overrides the config's)")
+    ev.add_argument("--reuse", default=None, metavar="RUN",
+                    help="a finished eval folder of the same code: its records this config "
+                    "would compute the same way (same views, scoring, checkpoint, variant "
+                    "folders) are taken instead of recomputed")
     ev.set_defaults(func=_cmd_eval)
 
 

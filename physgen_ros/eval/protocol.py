@@ -157,6 +157,7 @@ def run_eval(
     variants: Mapping[str, Any] | None = None,
     shard: tuple[int, int] | None = None,
     mesh_folder: str | Path | None = None,
+    reuse: str | Path | None = None,
 ) -> dict:
     """Evaluate ``cfg.methods`` and ``cfg.variants`` on ``cfg.test``, clean and under each
     ``cfg.noise`` setting, and write the outputs into ``out_dir``.
@@ -166,7 +167,9 @@ def run_eval(
     methods are skipped (listed in ``skipped`` and in ``tables.md``), not failed. ``variants``:
     reconstructors for some of ``cfg.variants`` (tests), the others are loaded from their folders or
     skipped. ``mesh_folder``: where a mesh-folder test set's meshes are now, if they moved (their
-    files and sha256 are checked before anything runs).
+    files and sha256 are checked before anything runs). ``reuse``: a finished evaluation folder
+    whose records this config would compute the same way are taken, not recomputed
+    (:func:`~physgen_ros.eval.records.reusable_records`).
 
     Returns ``{"results": method → bin → metric, "robustness": noise → method → bin → metric,
     "skipped": method → reason, "records": [...], "config": ..., "files": [...]}``.
@@ -216,7 +219,8 @@ def run_eval(
     hands = HandCache(reconstructor)
     if shard is not None and not (0 <= shard[0] < shard[1]):
         raise ValueError(f"shard must be (I, N) with 0 ≤ I < N, got {shard}")
-    done = RecordLog(out, cfg, shard)  # records of interrupted or shard runs, same config
+    # records of interrupted or shard runs of this config, and those reused from another run
+    done = RecordLog(out, cfg, shard, None if reuse is None else Path(reuse))
     if shard is not None:
         rest = [i for i in indices if i not in shown]
         indices, shown = rest[shard[0] :: shard[1]], []
@@ -301,7 +305,11 @@ def run_eval(
         return {"records": records, "files": []}
     results, per_object, robustness, files = write_outputs(
         out, cfg, methods, records, skipped, len(indices), rows, shown,
-        {m: runners[m][2] for m in methods if m in runners and runners[m][2]},
+        {  # the inputs each model method left out (INPUT_DROPS, trained_without)
+            "dropped_inputs": {m: runners[m][2] for m in methods
+                               if m in runners and runners[m][2]},
+            "reused_from": None if reuse is None else str(reuse),
+        },
     )
     return {
         "results": results,

@@ -8,12 +8,12 @@ plots and the qualitative sheet (:func:`write_outputs`). The protocol that makes
 from __future__ import annotations
 
 import json
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 from physgen_ros.eval.aggregate import aggregate, aggregate_per_object, jsonable
-from physgen_ros.eval.config import INPUT_DROPS, EvalConfig, view_method
+from physgen_ros.eval.config import INPUT_DROPS, EvalConfig, split_view_method, view_method
 from physgen_ros.eval.noise import NoiseSpec
 from physgen_ros.eval.qualitative import QualitativeRow, render_grid
 from physgen_ros.eval.report import plot_metrics, render_per_object, render_tables
@@ -27,7 +27,8 @@ class RecordLog:
     unsharded run. The first line of each file is the config; a folder holding another
     config's records is refused, not mixed."""
 
-    def __init__(self, out: Path, cfg: EvalConfig, shard: tuple[int, int] | None = None) -> None:
+    def __init__(self, out: Path, cfg: EvalConfig, shard: tuple[int, int] | None = None,
+                 reuse: Path | None = None) -> None:
         suffix = "" if shard is None else f".{shard[0]}-of-{shard[1]}"
         self.path = out / f"records.partial{suffix}.jsonl"
         self.records: dict[tuple, dict] = {}
@@ -44,7 +45,7 @@ class RecordLog:
                     r = json.loads(line)
                 except json.JSONDecodeError:  # a line cut off by the interruption
                     continue
-                self.records[(r["sample"], r["method"], r["seed"], r["noise"])] = r
+                self.records[_key(r)] = r
         text = self.path.read_text() if self.path.exists() else ""
         self._file = self.path.open("a")
         if not text:
@@ -52,6 +53,11 @@ class RecordLog:
         elif not text.endswith("\n"):
             self._file.write("\n")  # after a cut-off line
         self._file.flush()
+        if reuse is not None:  # copied into this log, so a resumed run keeps them
+            for r in reusable_records(cfg, reuse):
+                if _key(r) not in self.records:
+                    self.records[_key(r)] = r
+                    self.append(r)
 
     def append(self, rec: dict) -> None:
         self._file.write(json.dumps(jsonable(rec)) + "\n")
@@ -59,6 +65,51 @@ class RecordLog:
 
     def close(self) -> None:
         self._file.close()
+
+
+def _key(r: dict) -> tuple:
+    return (r["sample"], r["method"], r["seed"], r["noise"])
+
+
+#: the config fields every record depends on (which views, how they are scored)
+_SHARED = ("test", "max_samples", "sample_stride", "samples_per_bin", "seeds", "bins", "k",
+           "metric_kwargs")
+
+
+def reusable_records(cfg: EvalConfig, run: Path) -> list[dict]:
+    """The records of the finished evaluation folder ``run`` that ``cfg`` would compute the
+    same way: the same views and scoring (``_SHARED``), then per record the same method —
+    the model methods only with the same ``checkpoint``, a variant only with the same
+    folder, the baseline only with the same ``depth_prior`` — and, for a noisy record, the
+    same noise setting. Adding a variant to a finished run then computes the variant alone
+    (``physgen eval --reuse RUN``). Records carry no code version: reuse only the records of
+    the same code (the caller's call; ``meta.json`` of the new run names the folder)."""
+    meta_path, rec_path = Path(run) / "meta.json", Path(run) / "records.json"
+    if not meta_path.is_file() or not rec_path.is_file():
+        raise FileNotFoundError(f"{run}: not a finished evaluation folder (no meta.json or "
+                                "records.json)")
+    old = EvalConfig.from_dict(json.loads(meta_path.read_text())["config"])
+    differ = [f for f in _SHARED if getattr(old, f) != getattr(cfg, f)]
+    if differ:
+        raise ValueError(f"{run} was evaluated with other {differ}: its records cannot be reused")
+    methods = {view_method(m, n) for m in (*cfg.methods, *cfg.variants) for n in cfg.views}
+    old_noise = {n.name: n for n in old.noise}
+    new_noise = {n.name: n for n in cfg.noise}
+
+    def same(r: dict) -> bool:
+        base = split_view_method(r["method"])[0]
+        if r["method"] not in methods:
+            return False
+        if r["noise"] is not None and (r["noise"] not in new_noise
+                                       or old_noise.get(r["noise"]) != new_noise[r["noise"]]):
+            return False
+        if base in cfg.variants:
+            return old.variants.get(base) == cfg.variants[base]
+        if base == "baseline":
+            return old.depth_prior == cfg.depth_prior
+        return base in old.methods and old.checkpoint == cfg.checkpoint
+
+    return [r for r in json.loads(rec_path.read_text()) if same(r)]
 
 
 def new_record(
@@ -96,11 +147,12 @@ def write_outputs(
     samples: int,
     rows: dict[int, QualitativeRow],
     shown: list[int],
-    dropped: Mapping[str, Sequence[str]] | None = None,
+    extra_meta: Mapping[str, Any] | None = None,
 ) -> tuple[dict, dict, dict, list[Path]]:
     """Aggregate ``records`` of ``methods`` (each run at every ``cfg.views``) and write the
     run's files into ``out``; return (results, per_object, robustness, the files written).
-    ``dropped``: method → the inputs it left out, for ``meta.json``."""
+    ``extra_meta``: more entries of ``meta.json`` (the inputs each method left out, the run
+    records were reused from)."""
     base_methods = methods
     methods = [view_method(m, n) for m in base_methods for n in cfg.views]
     results = aggregate([r for r in records if r["noise"] is None], methods, cfg.bin_names)
@@ -127,12 +179,11 @@ def write_outputs(
                     "config": cfg.to_dict(),
                     "methods": methods,
                     "skipped": skipped,
-                    # the inputs each model method left out (INPUT_DROPS, trained_without)
-                    "dropped_inputs": dict(dropped or {}),
                     "samples": samples,
                     "bins": cfg.bin_names,
                     "noise": [n.name for n in cfg.noise],
                     "qualitative_samples": sorted(rows),
+                    **(extra_meta or {}),
                 }
             ),
             indent=2,

@@ -297,6 +297,34 @@ def test_a_trained_variant_is_evaluated_without_the_inputs_it_was_trained_withou
     assert meta["dropped_inputs"] == {"no_touch": ["touch"], "vision_only": ["hand", "touch"]}
 
 
+def test_a_finished_run_s_records_are_reused_where_they_would_be_the_same(grasp_dir, tmp_path):
+    torch.set_num_threads(1)
+    base = dict(test=str(grasp_dir), max_samples=1, seeds=(0,), methods=("baseline",),
+                qualitative=0, metric_kwargs=QUICK_METRICS)
+    first = run_eval(EvalConfig(**base, variants={"a": "folder a"}), tmp_path / "first",
+                     variants={"a": blob_reconstructor(0)})
+    # a second run adds variant b and points a at another folder: b and the new a are
+    # computed (by models that differ from the first a), the baseline is taken as it was
+    cfg = EvalConfig(**base, variants={"a": "another folder", "b": "folder b"})
+    second = run_eval(cfg, tmp_path / "second", reuse=tmp_path / "first",
+                      variants={"a": blob_reconstructor(1), "b": blob_reconstructor(1)})
+    old = {r["method"]: r for r in first["records"]}
+    new = {r["method"]: r for r in second["records"]}
+    assert new["baseline"] == old["baseline"]
+    assert new["a"]["metrics"] != old["a"]["metrics"]  # recomputed with the other model
+    assert new["a"]["metrics"] == new["b"]["metrics"]  # the same model, computed here
+    meta = json.loads((tmp_path / "second" / "meta.json").read_text())
+    assert meta["reused_from"] == str(tmp_path / "first")
+    # the reused records are in the new folder's log: a resumed run does not need the old one
+    log = (tmp_path / "second" / "records.partial.jsonl").read_text().splitlines()
+    assert sum(json.loads(line).get("method") == "baseline" for line in log[1:]) == 1
+    # other views or scoring: refused, not mixed
+    with pytest.raises(ValueError, match="seeds"):
+        run_eval(replace(cfg, seeds=(1,)), tmp_path / "third", reuse=tmp_path / "first")
+    with pytest.raises(FileNotFoundError, match="not a finished evaluation"):
+        run_eval(cfg, tmp_path / "fourth", reuse=tmp_path / "missing")
+
+
 def test_the_eval_presets_load():
     full = EvalConfig.from_dict(yaml.safe_load(config_path("eval_full.yaml").read_text()))
     assert {n.name for n in full.noise} == {
