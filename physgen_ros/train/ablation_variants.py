@@ -15,7 +15,8 @@ CONFIG = "config/train_flow_ablation.yaml"
 VARIANTS: dict[str, tuple[str, ...]] = {
     "full": (),
     "no_touch": ("ablation=no_touch",),
-    "vision_only": ("ablation=vision_only",),
+    # no hand/touch stream, so nothing for the recipe's 5x hand_encoder learning rate to name
+    "vision_only": ("ablation=vision_only", "optim.lr_scale_prefixes=[]"),
     "paper": ("model.lifted=false", "model.lifted_depth_prior=false"),
 }
 
