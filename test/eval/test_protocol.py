@@ -280,8 +280,12 @@ def test_a_trained_variant_is_evaluated_without_the_inputs_it_was_trained_withou
         if ablation is not None:
             rec.flow = FlowTransformer(with_ablation(flow_tiny(), ablation))
         reconstruct = rec.reconstruct
-        rec.reconstruct = lambda *a, drop=(), **kw: drops.setdefault(
-            ablation, tuple(drop)) and None or reconstruct(*a, drop=drop, **kw)
+
+        def recording(*a, drop=(), **kw):  # what the protocol asks this variant to drop
+            drops.setdefault(ablation, tuple(drop))
+            return reconstruct(*a, drop=drop, **kw)
+
+        rec.reconstruct = recording
         return rec
 
     names = {"full": None, "no_touch": "no_touch", "vision_only": "vision_only",
