@@ -29,6 +29,6 @@ for V in $VARIANTS; do
     $(python -m physgen_ros.train.ablation_variants $V) >> runs/flow_ablation_$V.log 2>&1
   [ -d runs/stage_a_ablation_$V ] || physgen train ship --vae physgen_ros/weights/stage_a/vae \
     --flow runs/flow_ablation_$V/model --out runs/stage_a_ablation_$V \
-    --inference config/stage_a_inference.yaml --version 0.0.0-ablation-$V \
+    --inference config/stage_a_inference.yaml --version "0.0.0-ablation-${V//_/-}" \
     --guidance-decoder physgen_ros/weights/stage_a/guidance_decoder
 done
