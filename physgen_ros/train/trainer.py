@@ -92,7 +92,7 @@ def _to_device(batch: Any, device: torch.device) -> Any:
     return batch
 
 
-def _param_groups(model: nn.Module, optim: OptimConfig) -> list[dict[str, Any]]:
+def param_groups(model: nn.Module, optim: OptimConfig) -> list[dict[str, Any]]:
     """The trained parameters, those named by ``optim.lr_scale_prefixes`` in a group of their
     own at ``lr_scale`` (one group, as before, without prefixes)."""
     named = [(n, p) for n, p in model.named_parameters() if p.requires_grad]
@@ -171,7 +171,7 @@ def fit(
     device = dist_info.device
     model.to(device)
     ema = EMA(model, cfg.optim.ema_decay)
-    groups = _param_groups(model, cfg.optim)
+    groups = param_groups(model, cfg.optim)
     params = [p for g in groups for p in g["params"]]
     opt = torch.optim.AdamW(
         groups, lr=cfg.optim.lr, betas=cfg.optim.betas, weight_decay=cfg.optim.weight_decay

@@ -11,7 +11,7 @@ from physgen_ros.models.vae import StructureVAE, vae_tiny
 from physgen_ros.train.ablation_variants import CONFIG, VARIANTS, variant_overrides
 from physgen_ros.train.flow import build_flow_model
 from physgen_ros.train.flow_config import load_flow_config
-from physgen_ros.train.trainer import _param_groups
+from physgen_ros.train.trainer import param_groups
 
 TINY = ["model.preset=tiny", "model.patch_size=2", "model.hand.patch_size=2"]
 # variant → (hand stream, touch encoder, lifted stream)
@@ -34,7 +34,7 @@ def test_each_variants_config_builds_exactly_the_streams_it_names(name):
     assert _streams(model) == STREAMS[name]
     # the recipe's optimiser builds for it: every parameter trained, the hand stream's
     # (where there is one) at the recipe's scale
-    groups = _param_groups(model, cfg.optim)
+    groups = param_groups(model, cfg.optim)
     assert sum(len(g["params"]) for g in groups) == len(list(model.parameters()))
     assert [g["lr_scale"] for g in groups] == ([1.0, 5.0] if STREAMS[name][0] else [1.0])
     with pytest.raises(ValueError, match="unknown variant"):

@@ -255,16 +255,16 @@ def test_lr_scale_prefixes_put_named_parameters_in_their_own_group():
     from torch import nn
 
     from physgen_ros.train.config import OptimConfig
-    from physgen_ros.train.trainer import _param_groups
+    from physgen_ros.train.trainer import param_groups
 
     model = nn.Sequential(nn.Linear(2, 3), nn.Linear(3, 1))  # names 0.weight … 1.bias
-    plain = _param_groups(model, OptimConfig())
+    plain = param_groups(model, OptimConfig())
     assert len(plain) == 1 and len(plain[0]["params"]) == 4 and plain[0]["lr_scale"] == 1.0
-    groups = _param_groups(model, OptimConfig(lr_scale_prefixes=("1.",), lr_scale=5.0))
+    groups = param_groups(model, OptimConfig(lr_scale_prefixes=("1.",), lr_scale=5.0))
     assert [len(g["params"]) for g in groups] == [2, 2]
     assert groups[1]["lr_scale"] == 5.0 and groups[1]["params"][0] is model[1].weight
     with pytest.raises(ValueError, match="match no trained parameter"):
-        _param_groups(model, OptimConfig(lr_scale_prefixes=("lifted_encoder.",)))
+        param_groups(model, OptimConfig(lr_scale_prefixes=("lifted_encoder.",)))
 
 
 def test_a_scaled_group_moves_lr_scale_times_as_far(make_cfg, tmp_path):

@@ -1,0 +1,43 @@
+#!/usr/bin/env bash
+# Every data set issue 29's ablation needs, regenerated from nothing (datasets/ does not always
+# survive between sessions; every set is deterministic, so a lost one comes back byte for
+# byte), in two halves that run at once, one per core; resumable (each set skips the shards it
+# has). Training sets first, so the variants can start while the test set is still made.
+#   nohup scripts/gen_ablation_data.sh A > runs/gen_ablation_A.log 2>&1 &
+#   nohup scripts/gen_ablation_data.sh B > runs/gen_ablation_B.log 2>&1 &
+# Measured 2026-12-23 (AMD EPYC, AVX2 only, one core each): procedural ~19 s an object, KIT
+# ~X s, ContactDB from 22 s (airplane) to minutes (the 82 000-face piggy bank).
+set -eu
+cd "$(dirname "$0")/.." && source .venv/bin/activate
+export OMP_NUM_THREADS=1
+G="nice -n 8 physgen data generate --kind grasp --compact --workers 1"
+KIT="--mesh-folder ../shared/meshes/kit"
+CDB="--mesh-folder ../shared/meshes/contactdb"
+TRAIN="--grasps-per-object 8 --views 6 --seed 0"
+VAL="--grasps-per-object 2 --views 4 --seed 1"
+log() { echo "[gen_ablation_data $1 $(date +%H:%M:%S)] $2"; }
+case "${1:?A or B}" in
+  A)
+    log A "grasp_train_s6 shard 0 (75 objects)"
+    $G --out datasets/grasp_train_s6 --objects 600 $TRAIN --shard 0/8
+    log A "grasp_val"
+    $G --split test --out datasets/grasp_val --objects 12 $VAL
+    log A "grasp_train_contactdb_s6, its even objects"
+    $G --out datasets/grasp_train_contactdb_s6 --objects 39 $TRAIN $CDB --mesh-split train --shard 0/2
+    log A "grasp_test (float16 as generated, not compact)"
+    nice -n 8 physgen data generate --kind grasp --split test --out datasets/grasp_test \
+      --objects 24 --grasps-per-object 2 --views 24 --seed 0 --workers 1
+    ;;
+  B)
+    log B "grasp_val_kit"
+    $G --out datasets/grasp_val_kit --objects 13 $VAL $KIT --mesh-split val
+    log B "grasp_train_kit_s6 (113 objects)"
+    $G --out datasets/grasp_train_kit_s6 --objects 113 $TRAIN $KIT --mesh-split train
+    log B "grasp_train_contactdb_s6, its odd objects"
+    $G --out datasets/grasp_train_contactdb_s6 --objects 39 $TRAIN $CDB --mesh-split train --shard 1/2
+    log B "grasp_val_contactdb (item 4's second yardstick)"
+    $G --out datasets/grasp_val_contactdb --objects 4 $VAL $CDB --mesh-split val
+    ;;
+  *) echo "usage: $0 A|B" >&2; exit 2 ;;
+esac
+log "$1" done
