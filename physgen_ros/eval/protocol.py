@@ -17,7 +17,9 @@ frame and compared with the ground-truth mesh at its true pose (``camera_T_objec
   the inputs its model was trained without left out as well
   (:func:`~physgen_ros.eval.predict.trained_without`: a no-touch model gets no touch). A
   folder that does not exist is skipped, the reason recorded, like a model method without a
-  model.
+  model — unless every record it needs is already in the run (reused from a finished one,
+  ``physgen eval --reuse``): then it is tabled from those records, so a variant's figures,
+  kept in git, outlive its weights, which are not.
 
 Metrics: :func:`~physgen_ros.eval.metrics.evaluate_reconstruction` (normalised units, see its
 module), interpenetration volume [cm³] against the *true* hand (the sample's joints and
@@ -46,6 +48,7 @@ sample, noise setting, method and seed), ``tables.md``, ``plot_<metric>.png`` an
 from __future__ import annotations
 
 import functools
+import json
 import time
 from collections.abc import Mapping
 from pathlib import Path
@@ -97,6 +100,35 @@ def _available(
             methods.append(m)
     methods += list(variants)
     return methods + (["baseline"] if "baseline" in cfg.methods else [])
+
+
+def _recorded_variants(
+    cfg: EvalConfig, skipped: Mapping[str, str], records: Mapping[tuple, dict],
+    indices: list[int],
+) -> list[str]:
+    """The skipped variants (no folder) of which ``records`` already holds every record this
+    run would compute: each sample of ``indices`` × seed × number of views, clean and under
+    each noise setting it runs under."""
+    specs = [None, *(n.name for n in cfg.noise)]
+    out = []
+    for name in cfg.variants:
+        if name not in skipped or not indices:
+            continue
+        noisy = cfg.noise_methods is None or name in cfg.noise_methods
+        keys = [(i, view_method(name, n), seed, spec) for i in indices for seed in cfg.seeds
+                for n in cfg.views for spec in (specs if noisy else [None])]
+        if all(k in records for k in keys):
+            out.append(name)
+    return out
+
+
+def _reused_drops(reuse: str | Path | None, names: list[str]) -> dict[str, list[str]]:
+    """``dropped_inputs`` of the record-only variants ``names``, as the run they were reused
+    from wrote them."""
+    if reuse is None or not names:
+        return {}
+    old = json.loads((Path(reuse) / "meta.json").read_text()).get("dropped_inputs", {})
+    return {n: old[n] for n in names if n in old}
 
 
 def _predict(
@@ -224,6 +256,16 @@ def run_eval(
     if shard is not None:
         rest = [i for i in indices if i not in shown]
         indices, shown = rest[shard[0] :: shard[1]], []
+    recorded = _recorded_variants(cfg, skipped_variants, done.records, indices)
+    if recorded:
+        for name in recorded:
+            del skipped[name]
+        if progress:
+            print(f"[eval] {recorded} from the reused records alone (no folder)", flush=True)
+        chosen = set(variant_models) | set(recorded)
+        models = [m for m in methods if m not in cfg.variants and m != "baseline"]
+        methods = (models + [v for v in cfg.variants if v in chosen]
+                   + (["baseline"] if "baseline" in methods else []))
     records: list[dict] = []
     from physgen_ros.data.samples import sample_observation
 
@@ -275,7 +317,8 @@ def run_eval(
                     for method in run_methods:
                         name = view_method(method, n_views)
                         key = (idx, name, seed, None if spec is None else spec.name)
-                        if idx not in rows and key in done.records:  # qualitative rows: rerun
+                        # qualitative rows rerun, but for a variant known by its records alone
+                        if key in done.records and (idx not in rows or method in recorded):
                             records.append(done.records[key])
                             continue
                         if frame_obs is None:
@@ -306,8 +349,9 @@ def run_eval(
     results, per_object, robustness, files = write_outputs(
         out, cfg, methods, records, skipped, len(indices), rows, shown,
         {  # the inputs each model method left out (INPUT_DROPS, trained_without)
-            "dropped_inputs": {m: runners[m][2] for m in methods
-                               if m in runners and runners[m][2]},
+            "dropped_inputs": {**{m: runners[m][2] for m in methods
+                                  if m in runners and runners[m][2]},
+                               **_reused_drops(reuse, recorded)},
             "reused_from": None if reuse is None else str(reuse),
         },
     )

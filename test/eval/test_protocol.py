@@ -329,6 +329,27 @@ def test_a_finished_run_s_records_are_reused_where_they_would_be_the_same(grasp_
         run_eval(cfg, tmp_path / "fourth", reuse=tmp_path / "missing")
 
 
+def test_a_variant_whose_folder_is_gone_is_tabled_from_the_records_it_left(grasp_dir, tmp_path):
+    torch.set_num_threads(1)
+    base = dict(test=str(grasp_dir), max_samples=1, seeds=(0,), methods=("baseline",),
+                qualitative=0, metric_kwargs=QUICK_METRICS,
+                variants={"a": str(tmp_path / "gone")})
+    first = run_eval(EvalConfig(**base), tmp_path / "first", variants={"a": blob_reconstructor(0)})
+    # no folder and nothing to reuse: skipped, as before
+    alone = run_eval(EvalConfig(**base), tmp_path / "alone")
+    assert "a" in alone["skipped"] and "a" not in alone["results"]
+    # every record it needs reused: tabled as it was, nothing computed for it
+    again = run_eval(EvalConfig(**base), tmp_path / "again", reuse=tmp_path / "first")
+    assert "a" not in again["skipped"]
+    assert again["results"]["a"] == first["results"]["a"]
+    assert [r for r in again["records"] if r["method"] == "a"] == [
+        r for r in first["records"] if r["method"] == "a"]
+    # a noise setting its records lack: it cannot be completed, so it is skipped
+    noisy = run_eval(EvalConfig(**base, noise=(NOISE[0],)), tmp_path / "noisy",
+                     reuse=tmp_path / "first")
+    assert "a" in noisy["skipped"] and "a" not in noisy["results"]
+
+
 def test_the_eval_presets_load():
     full = EvalConfig.from_dict(yaml.safe_load(config_path("eval_full.yaml").read_text()))
     assert {n.name for n in full.noise} == {
