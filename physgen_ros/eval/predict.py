@@ -36,6 +36,9 @@ class Prediction:
     placement: GridPlacement
     true_hand_sdf: np.ndarray  # the clean hand posed on ``placement``'s grid
     timings_ms: dict[str, float]
+    # the model's compute precision as resolved on this machine (fp32 / bf16; None: no
+    # model): runs of one model in two precisions are close, not equal (docs/DEVELOPING.md)
+    precision: str | None = None
 
 
 class HandCache:
@@ -135,7 +138,8 @@ def predict_model(
         hand = hands.get(meta.get("hand", reconstructor.hand.name))
         true_hand = hand.posed_sdf_numpy(dict(meta["joints"]), rec.placement, clean)
     return Prediction(
-        rec.vertices, rec.faces, rec.sdf, rec.placement, true_hand, dict(rec.timings_ms)
+        rec.vertices, rec.faces, rec.sdf, rec.placement, true_hand, dict(rec.timings_ms),
+        (rec.precision or {}).get("resolved"),
     )
 
 

@@ -64,6 +64,7 @@ from physgen_ros.eval.config import (
     MODEL_METHODS,
     EvalConfig,
     occlusion_bin,
+    split_view_method,
     view_method,
 )
 from physgen_ros.eval.metrics import evaluate_reconstruction, is_valid_mesh
@@ -178,6 +179,8 @@ def _evaluate(
         "metrics_ms": (time.perf_counter() - t0) * 1e3,
     }
     rec["metrics"], rec["valid"] = metrics, True
+    if pred.precision is not None:
+        rec["precision"] = pred.precision
     return pred
 
 
@@ -353,6 +356,11 @@ def run_eval(
                                   if m in runners and runners[m][2]},
                                **_reused_drops(reuse, recorded)},
             "reused_from": None if reuse is None else str(reuse),
+            # as resolved where each record was made (records of older code carry none)
+            "precision": {m: sorted({r["precision"] for r in records
+                                     if split_view_method(r["method"])[0] == m
+                                     and r.get("precision")}) for m in methods
+                          if m != "baseline"},
         },
     )
     return {

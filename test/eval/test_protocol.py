@@ -335,6 +335,12 @@ def test_a_variant_whose_folder_is_gone_is_tabled_from_the_records_it_left(grasp
                 qualitative=0, metric_kwargs=QUICK_METRICS,
                 variants={"a": str(tmp_path / "gone")})
     first = run_eval(EvalConfig(**base), tmp_path / "first", variants={"a": blob_reconstructor(0)})
+    # each model record says the precision it was computed in (runs in two are not equal)
+    used = {r.get("precision") for r in first["records"] if r["method"] == "a"}
+    assert len(used) == 1 and used <= {"fp32", "bf16"}  # as this machine resolves "auto"
+    assert all("precision" not in r for r in first["records"] if r["method"] == "baseline")
+    meta = json.loads((tmp_path / "first" / "meta.json").read_text())
+    assert meta["precision"] == {"a": sorted(used)}
     # no folder and nothing to reuse: skipped, as before
     alone = run_eval(EvalConfig(**base), tmp_path / "alone")
     assert "a" in alone["skipped"] and "a" not in alone["results"]
