@@ -5,8 +5,10 @@
 # has). Training sets first, so the variants can start while the test set is still made.
 #   nohup scripts/gen_ablation_data.sh A > runs/gen_ablation_A.log 2>&1 &
 #   nohup scripts/gen_ablation_data.sh B > runs/gen_ablation_B.log 2>&1 &
-# Measured 2026-12-23 (AMD EPYC, AVX2 only, one core each): procedural ~19 s an object, KIT
-# ~X s, ContactDB from 22 s (airplane) to minutes (the 82 000-face piggy bank).
+# Measured 2026-12-23 (2-core AMD EPYC, AVX2): an object ~19 s alone, ~35 s with three
+# processes on the two cores, procedural and KIT alike; ContactDB's largest (the 82 000-face
+# piggy bank) 53 s with three. In all ~70 min of both cores; the latents after (or during:
+# physgen train encode skips shards it has) ~9 s a shard.
 set -eu
 cd "$(dirname "$0")/.." && source .venv/bin/activate
 export OMP_NUM_THREADS=1
