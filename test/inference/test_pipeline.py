@@ -197,12 +197,10 @@ def test_replay_of_a_sample_bag_matches_the_direct_reconstruction(setup, tmp_pat
         rec.hand.root_link,
         object_mesh=rebuild_object(meta["object"]).mesh,
     )
-    first = replay_bag(bag, rec, tmp_path / "a")
-    second = replay_bag(bag, rec, tmp_path / "b")
-    assert first["reconstructed"] == 3 and first["failed"] == 0  # the bag's three frames
-    a = (tmp_path / "a" / "frame_0000" / "object.ply").read_bytes()
-    assert a == (tmp_path / "b" / "frame_0000" / "object.ply").read_bytes()
-    assert second["reconstructed"] == 3
+    # the first frame only: that every frame of a bag is replayed, and twice to the same
+    # bytes, is test/replay/test_replay_equals_node.py's (each frame's metrics cost ~10 s)
+    first = replay_bag(bag, rec, tmp_path / "a", max_frames=1)
+    assert first["reconstructed"] == 1 and first["failed"] == 0
     # the bag path (tactile taxels → FK contacts) gives the direct path's mesh
     direct = rec.reconstruct(obs)
     pose = json.loads((tmp_path / "a" / "frame_0000" / "pose.json").read_text())
