@@ -8,7 +8,8 @@
 # or some of them, e.g. two at once on two cores:
 #   nohup scripts/run_ablation.sh full vision_only > runs/run_ablation_a.log 2>&1 &
 #   nohup scripts/run_ablation.sh no_touch paper > runs/run_ablation_b.log 2>&1 &
-# THREADS=2 for one run alone on the machine (~1.3x faster than one thread, so two runs at
+# THREADS=2 for one run alone on the machine (1.3-1.6x one thread, DEVELOPING "Measured step
+# times"; so two runs at
 # one thread each train more in the same time; one alone finishes sooner).
 set -eu
 cd "$(dirname "$0")/.." && source .venv/bin/activate
