@@ -9,8 +9,7 @@
 #   nohup scripts/run_ablation.sh full vision_only > runs/run_ablation_a.log 2>&1 &
 #   nohup scripts/run_ablation.sh no_touch paper > runs/run_ablation_b.log 2>&1 &
 # THREADS=2 for one run alone on the machine (1.3-1.6x one thread, DEVELOPING "Measured step
-# times"; so two runs at
-# one thread each train more in the same time; one alone finishes sooner).
+# times"): two runs at one thread each train more in the same time, one alone ends sooner.
 set -eu
 cd "$(dirname "$0")/.." && source .venv/bin/activate
 export OMP_NUM_THREADS=${THREADS:-1}
