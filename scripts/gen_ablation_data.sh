@@ -7,8 +7,8 @@
 #   nohup scripts/gen_ablation_data.sh B > runs/gen_ablation_B.log 2>&1 &
 # Measured 2026-12-23 (2-core AMD EPYC, AVX2): an object ~19 s alone, ~35 s with three
 # processes on the two cores, procedural and KIT alike; ContactDB's largest (the 82 000-face
-# piggy bank) 53 s with three. In all ~70 min of both cores; the latents after (or during:
-# physgen train encode skips shards it has) ~9 s a shard.
+# piggy bank) 53 s with three. In all ~100 min of both cores with the latents (each half
+# encodes its own sets; scripts/run_ablation.sh encodes whatever is left).
 set -eu
 cd "$(dirname "$0")/.." && source .venv/bin/activate
 export OMP_NUM_THREADS=1
@@ -18,6 +18,13 @@ CDB="--mesh-folder ../shared/meshes/contactdb"
 TRAIN="--grasps-per-object 8 --views 6 --seed 0"
 VAL="--grasps-per-object 2 --views 4 --seed 1"
 log() { echo "[gen_ablation_data $1 $(date +%H:%M:%S)] $2"; }
+encode() {  # the latents of the sets named (training and validation alike), with the VAE of
+  # the ablation's config; ~25 s a shard on one core, so each half encodes its own sets
+  local train="" lat=""
+  for s in "$@"; do train+="${train:+,}datasets/$s"; lat+="${lat:+,}datasets/$s.latents"; done
+  nice -n 8 physgen train encode --config config/train_flow_ablation.yaml "data.train=[$train]" \
+    "data.train_latents=[$lat]" 'data.val=[]' 'data.val_latents=[]'
+}
 case "${1:?A or B}" in
   A)
     log A "grasp_train_s6 shard 0 (75 objects)"
@@ -26,6 +33,8 @@ case "${1:?A or B}" in
     $G --split test --out datasets/grasp_val --objects 12 $VAL
     log A "grasp_train_contactdb_s6, its even objects"
     $G --out datasets/grasp_train_contactdb_s6 --objects 39 $TRAIN $CDB --mesh-split train --shard 0/2
+    log A "latents of grasp_train_s6, grasp_val, grasp_train_contactdb_s6 (B may still make some)"
+    encode grasp_train_s6 grasp_val grasp_train_contactdb_s6
     log A "grasp_test (float16 as generated, not compact)"
     nice -n 8 physgen data generate --kind grasp --split test --out datasets/grasp_test \
       --objects 24 --grasps-per-object 2 --views 24 --seed 0 --workers 1
@@ -37,6 +46,8 @@ case "${1:?A or B}" in
     $G --out datasets/grasp_train_kit_s6 --objects 113 $TRAIN $KIT --mesh-split train
     log B "grasp_train_contactdb_s6, its odd objects"
     $G --out datasets/grasp_train_contactdb_s6 --objects 39 $TRAIN $CDB --mesh-split train --shard 1/2
+    log B "latents of grasp_train_kit_s6, grasp_val_kit"
+    encode grasp_train_kit_s6 grasp_val_kit
     log B "grasp_val_contactdb (item 4's second yardstick)"
     $G --out datasets/grasp_val_contactdb --objects 4 $VAL $CDB --mesh-split val
     ;;
