@@ -30,6 +30,7 @@ from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import DataLoader, Dataset, Subset
 from tqdm import tqdm
 
+from physgen_ros.models.precision import resolve_precision
 from physgen_ros.train.config import DataConfig, OptimConfig, ScheduleConfig
 from physgen_ros.train.distributed import (
     DistInfo,
@@ -201,6 +202,12 @@ def fit(
         persistent_workers=cfg.data.workers > 0,
     )
 
+    # The compute precision as resolved on this machine, in every train row: ``auto`` may
+    # resolve otherwise on the CPU a run is resumed on, and runs in two precisions are close,
+    # not equal (a run's rows say which steps ran in which).
+    requested = getattr(cfg, "precision", None)
+    precision = resolve_precision(requested, device) if requested else None
+
     # 4. The loop: step, log, validate, save.
     steps = cfg.schedule.steps
     last_train: dict[str, float] = {}
@@ -283,6 +290,7 @@ def fit(
                             "elapsed_s": time.perf_counter() - t_run,
                             # at the recent pace: what a run spanning sessions needs to plan by
                             "eta_s": (steps - done) * sum(recent) / len(recent),
+                            **({"precision": precision} if precision else {}),
                         }
                     )
                     if "loss" in last_train:

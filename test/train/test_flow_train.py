@@ -382,6 +382,11 @@ def test_pretrain_then_finetune_write_loadable_checkpoints(world, tmp_path):
     assert tuned.cfg.hand.enabled and tuned.cfg.hand.touch_resolution == 16
     rows = [json.loads(r) for r in (tmp_path / "finetune" / "log.jsonl").read_text().splitlines()]
     assert [r["lambda_ni"] for r in rows if r["split"] == "train"] == [0.5, 1.0, 1.0]
+    # each train row names the precision its steps ran in, as this machine resolved the config's
+    from physgen_ros.models.precision import resolve_precision
+
+    assert {r["precision"] for r in rows if r["split"] == "train"} == {
+        resolve_precision(ft_cfg.precision)}
 
     # a resumed run continues the λ_NI warm-up where it stopped (updates 2, 3 of 4)
     warm = ["loss.ni_warmup=4", f"out={tmp_path / 'resumed'}"]
