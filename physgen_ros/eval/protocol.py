@@ -265,10 +265,9 @@ def run_eval(
             del skipped[name]
         if progress:
             print(f"[eval] {recorded} from the reused records alone (no folder)", flush=True)
-        chosen = set(variant_models) | set(recorded)
-        models = [m for m in methods if m not in cfg.variants and m != "baseline"]
-        methods = (models + [v for v in cfg.variants if v in chosen]
-                   + (["baseline"] if "baseline" in methods else []))
+        # the table order again, the record-only variants in their config places
+        tabled = {v: None for v in cfg.variants if v in variant_models or v in recorded}
+        methods = _available(cfg, reconstructor, tabled, {}, False)
     records: list[dict] = []
     from physgen_ros.data.samples import sample_observation
 
