@@ -2,7 +2,9 @@
 # Every data set issue 29's ablation needs, regenerated from nothing (datasets/ does not always
 # survive between sessions; every set is deterministic, so a lost one comes back byte for
 # byte), in two halves that run at once, one per core; resumable (each set skips the shards it
-# has). Training sets first, so the variants can start while the test set is still made.
+# has). The training sets and their latents first (~75 min of both cores), so a variant can
+# start while the test and validation sets are still made (validation does not change a
+# trained model: its batches have their own seed stream, and no checkpoint is chosen by it).
 #   nohup scripts/gen_ablation_data.sh A > runs/gen_ablation_A.log 2>&1 &
 #   nohup scripts/gen_ablation_data.sh B > runs/gen_ablation_B.log 2>&1 &
 # Measured 2026-12-23 (2-core AMD EPYC, AVX2): an object ~19 s alone, ~35 s with three
@@ -29,26 +31,25 @@ case "${1:?A or B}" in
   A)
     log A "grasp_train_s6 shard 0 (75 objects)"
     $G --out datasets/grasp_train_s6 --objects 600 $TRAIN --shard 0/8
-    log A "grasp_val"
-    $G --split test --out datasets/grasp_val --objects 12 $VAL
-    log A "grasp_train_contactdb_s6, its even objects"
-    $G --out datasets/grasp_train_contactdb_s6 --objects 39 $TRAIN $CDB --mesh-split train --shard 0/2
-    log A "latents of grasp_train_s6, grasp_val, grasp_train_contactdb_s6 (B may still make some)"
-    encode grasp_train_s6 grasp_val grasp_train_contactdb_s6
+    log A "grasp_train_contactdb_s6 (39 objects)"
+    $G --out datasets/grasp_train_contactdb_s6 --objects 39 $TRAIN $CDB --mesh-split train
+    log A "latents of grasp_train_s6, grasp_train_contactdb_s6"
+    encode grasp_train_s6 grasp_train_contactdb_s6
     log A "grasp_test (float16 as generated, not compact)"
     nice -n 8 physgen data generate --kind grasp --split test --out datasets/grasp_test \
       --objects 24 --grasps-per-object 2 --views 24 --seed 0 --workers 1
+    log A "grasp_val and its latents"
+    $G --split test --out datasets/grasp_val --objects 12 $VAL
+    encode grasp_val
     ;;
   B)
-    log B "grasp_val_kit"
-    $G --out datasets/grasp_val_kit --objects 13 $VAL $KIT --mesh-split val
     log B "grasp_train_kit_s6 (113 objects)"
     $G --out datasets/grasp_train_kit_s6 --objects 113 $TRAIN $KIT --mesh-split train
-    log B "grasp_train_contactdb_s6, its odd objects"
-    $G --out datasets/grasp_train_contactdb_s6 --objects 39 $TRAIN $CDB --mesh-split train --shard 1/2
-    log B "latents of grasp_train_kit_s6, grasp_val_kit"
-    encode grasp_train_kit_s6 grasp_val_kit
-    log B "grasp_val_contactdb (item 4's second yardstick)"
+    log B "latents of grasp_train_kit_s6"
+    encode grasp_train_kit_s6
+    log B "grasp_val_kit and its latents, grasp_val_contactdb (item 4's yardsticks)"
+    $G --out datasets/grasp_val_kit --objects 13 $VAL $KIT --mesh-split val
+    encode grasp_val_kit
     $G --out datasets/grasp_val_contactdb --objects 4 $VAL $CDB --mesh-split val
     ;;
   *) echo "usage: $0 A|B" >&2; exit 2 ;;
