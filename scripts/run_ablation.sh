@@ -10,6 +10,11 @@
 #   nohup scripts/run_ablation.sh no_touch paper > runs/run_ablation_b.log 2>&1 &
 # THREADS=2 for one run alone on the machine (1.3-1.6x one thread, DEVELOPING "Measured step
 # times"): two runs at one thread each train more in the same time, one alone ends sooner.
+# ENCODE=loader: no latent sidecars; the run's loader worker encodes each example on the
+# other core while the trainer steps on one (train/loader_latents.py): for one variant on a
+# freshly generated disk, it saves the ~95 core-minutes of `physgen train encode`.
+# VAL=none: no validation (it does not change the trained model: its own seed stream, no
+# checkpoint chosen by it), for when the validation sets are not made yet.
 set -eu
 cd "$(dirname "$0")/.." && source .venv/bin/activate
 export OMP_NUM_THREADS=${THREADS:-1}
@@ -23,12 +28,18 @@ complete grasp_train_s6 75
 complete grasp_train_kit_s6 113
 complete grasp_train_contactdb_s6 39
 scripts/teacher_flow.sh
-physgen train encode --config config/train_flow_ablation.yaml
+EXTRA=()
+if [ "${ENCODE:-sidecar}" = loader ]; then
+  EXTRA+=(data.encode_in_loader=true "data.train_latents=[]" "data.val_latents=[]")
+else
+  physgen train encode --config config/train_flow_ablation.yaml
+fi
+if [ "${VAL:-}" = none ]; then EXTRA+=("data.val=[]" "data.val_latents=[]"); fi
 VARIANTS="${*:-full no_touch vision_only paper}"
 for V in $VARIANTS; do
   # shellcheck disable=SC2046
   nice -n 5 physgen train flow --config config/train_flow_ablation.yaml \
-    $(python -m physgen_ros.train.ablation_variants $V) >> runs/flow_ablation_$V.log 2>&1
+    $(python -m physgen_ros.train.ablation_variants $V) "${EXTRA[@]}" >> runs/flow_ablation_$V.log 2>&1
   [ -d runs/stage_a_ablation_$V ] || physgen train ship --vae physgen_ros/weights/stage_a/vae \
     --flow runs/flow_ablation_$V/model --out runs/stage_a_ablation_$V \
     --inference config/stage_a_inference.yaml --version "0.0.0-ablation-${V//_/-}" \

@@ -14,7 +14,9 @@ Touch"), one entry point, selected by ``stage``:
 Choices where the paper is silent (stated once here):
 
 - Targets and hand latents are posterior means of the frozen VAE, pre-encoded once into a
-  latent sidecar folder per dataset (:mod:`physgen_ros.train.latents`; stale ones are refused).
+  latent sidecar folder per dataset (:mod:`physgen_ros.train.latents`; stale ones are refused),
+  or encoded by the loader as each example is made (``data.encode_in_loader``, for one run
+  on a fresh dataset: :mod:`physgen_ros.train.loader_latents`).
 - Masks in pretraining: the stored canvas masks go in too (M_o = the silhouette, M_h = 0), so
   the mask tokens and the mask-weight bias see the kind of input they get in finetuning and at
   inference (``pretrain_masks``; false passes none: "all visible, no occluder").
@@ -71,6 +73,7 @@ from physgen_ros.train.distributed import DistInfo
 from physgen_ros.train.flow_config import FlowLossConfig, FlowTrainConfig, load_flow_config
 from physgen_ros.train.flow_data import FlowExamples
 from physgen_ros.train.latents import encode_latents, vae_fingerprint
+from physgen_ros.train.loader_latents import SampleEncoder
 from physgen_ros.train.run_folder import STATE_FILE
 from physgen_ros.train.state import load_train_state, seed_everything
 from physgen_ros.train.trainer import FitResult, evaluate, fit, run_main
@@ -240,6 +243,7 @@ def train_flow(cfg: FlowTrainConfig, dist_info: DistInfo) -> tuple[FitResult, di
     if not cfg.data.train:
         raise ValueError("data.train: give at least one dataset folder")
     need_hand_sdf = cfg.physics and cfg.loss.hand_sdf == "stored"
+    encoder = SampleEncoder(vae, cfg.precision) if cfg.data.encode_in_loader else None
 
     def examples(roots: Sequence[str], latents: Sequence[str],
                  pairs: Sequence[str] = (), max_views: int = 1) -> FlowExamples:
@@ -256,6 +260,7 @@ def train_flow(cfg: FlowTrainConfig, dist_info: DistInfo) -> tuple[FitResult, di
             model.cfg.lifted_depth_prior,
             pairs,
             max_views,
+            encoder,
         )
 
     # reflow pairs (train/reflow.py) replace the training targets only: validation stays the
@@ -305,6 +310,7 @@ def validate_checkpoint(cfg: FlowTrainConfig, flow: str | Path) -> dict:
         cfg.data.val, cfg.data.val_latents, vae_id, cfg.stage, vae.cfg.resolution,
         model.cfg.image.canvas, cfg.physics and cfg.loss.hand_sdf == "stored",
         cfg.pretrain_masks, model.cfg.lifted, model.cfg.lifted_depth_prior,
+        encoder=SampleEncoder(vae, cfg.precision) if cfg.data.encode_in_loader else None,
     )
     objective = FlowObjective(model.to(device), vae, cfg.loss, cfg.physics, 0, cfg.precision)
     terms = evaluate(objective, val_set, cfg.data, cfg.seed, DistInfo(device=device))

@@ -123,12 +123,18 @@ class FlowDataConfig(DataConfig):
     # 1..max_views (train/flow_data.py; the live path's fusion). Validation stays one view:
     # the yardstick every model is scored on.
     max_views: int = 1
+    # encode each example's latents in the loader (train/loader_latents.py) instead of reading
+    # the *_latents sidecars, which must then be empty: for one run on a fresh dataset
+    encode_in_loader: bool = False
 
     def __post_init__(self) -> None:
         super().__post_init__()
         if self.max_views < 1:
             raise ValueError(f"data.max_views must be ≥ 1, got {self.max_views}")
-        for split in ("train", "val"):
+        if self.encode_in_loader and (self.train_latents or self.val_latents):
+            raise ValueError("data.encode_in_loader encodes the latents: leave "
+                             "data.train_latents and data.val_latents empty")
+        for split in () if self.encode_in_loader else ("train", "val"):
             folders, latents = getattr(self, split), getattr(self, f"{split}_latents")
             if len(folders) != len(latents):
                 raise ValueError(
@@ -142,7 +148,9 @@ class FlowDataConfig(DataConfig):
                              f"({len(self.train)}), got {len(self.train_pairs)}")
 
     def pairs(self) -> list[tuple[str, str]]:
-        """Every (dataset folder, latent folder), train then val."""
+        """Every (dataset folder, latent folder), train then val (none: encode_in_loader)."""
+        if self.encode_in_loader:
+            return []
         return [
             *zip(self.train, self.train_latents, strict=True),
             *zip(self.val, self.val_latents, strict=True),

@@ -1,11 +1,12 @@
-"""The examples of ``physgen train flow``: object latents from the pre-encoded sidecar, the
+"""The examples of ``physgen train flow``: object latents from the pre-encoded sidecar (or
+encoded as the example is made, ``train/loader_latents.py``), the
 conditions (canvas, masks, hand latent, touch tensor, hand SDF, lifted evidence) from the
 dataset, computed with the functions the live path calls.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -59,7 +60,8 @@ class FlowExamples(Dataset):
     ----------
     roots, latent_roots : sequences of paths
         Dataset folders and their latent folders (same order); latents are checked against
-        ``vae_id`` (:func:`~physgen_ros.train.latents.vae_fingerprint`).
+        ``vae_id`` (:func:`~physgen_ros.train.latents.vae_fingerprint`). Empty with
+        ``encoder``.
     stage : str
         ``"pretrain"`` or ``"finetune"`` (every sample must then be a grasp scene).
     resolution : int
@@ -72,6 +74,9 @@ class FlowExamples(Dataset):
         generator, seeded by the trainer), the other n − 1 views drawn from its grasp's
         views in the folder (``geometry.fused``, the function the live path calls), so one
         frame keeps working as well as several. 1: the single-view evidence.
+    encoder : SampleEncoder, optional
+        Encode each example's latents from its stored grids
+        (:class:`~physgen_ros.train.loader_latents.SampleEncoder`) instead of reading a sidecar.
     """
 
     def __init__(
@@ -88,10 +93,13 @@ class FlowExamples(Dataset):
         lifted_depth_prior: bool = False,
         pair_roots: Sequence[str | Path] = (),
         max_views: int = 1,
+        encoder: Callable[[dict, str], dict] | None = None,
     ) -> None:
         if not roots:
             raise ValueError("no dataset folders given")
-        if len(roots) != len(latent_roots):
+        if encoder is not None and latent_roots:
+            raise ValueError("give latent folders or an encoder, not both")
+        if encoder is None and len(roots) != len(latent_roots):
             raise ValueError(f"{len(roots)} dataset folders but {len(latent_roots)} latent folders")
         if stage not in STAGES:
             raise ValueError(f"stage must be one of {STAGES}, got {stage!r}")
@@ -103,7 +111,8 @@ class FlowExamples(Dataset):
         self.max_views = int(max_views)
         self.sets = [ShardedDataset(r) for r in roots]
         self.views = [GraspViews(ds) for ds in self.sets] if self.max_views > 1 else None
-        self.latents = [
+        self.encoder = encoder
+        self.latents = None if encoder is not None else [
             check_latents(lr, ds, vae_id) for lr, ds in zip(latent_roots, self.sets, strict=True)
         ]
         if stage == "finetune":
@@ -150,8 +159,8 @@ class FlowExamples(Dataset):
         """Sample ``i`` of set ``d`` as a training example fusing the views ``frames`` of its
         grasp (indices in the same set) into its lifted evidence."""
         arrays, meta = self.sets[d][i]
-        lat = self.latents[d][i][0]
         where = f"{self.sets[d].root} sample {i}"
+        lat = self.encoder(arrays, where) if self.encoder is not None else self.latents[d][i][0]
         image = torch.from_numpy(arrays["cond_image"].astype(np.float32) / 255.0).permute(2, 0, 1)
         m_o = torch.from_numpy(arrays["cond_object_mask"].astype(np.float32))[None]
         m_h = torch.from_numpy(arrays["cond_hand_mask"].astype(np.float32))[None]

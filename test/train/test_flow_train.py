@@ -35,6 +35,7 @@ from physgen_ros.train.latents import (
     same_encoder,
     vae_fingerprint,
 )
+from physgen_ros.train.loader_latents import SampleEncoder
 from physgen_ros.train.reflow import evenly_spread, pairs_main, teacher_latents
 from physgen_ros.train.reflow_pairs import ReflowPairs, pair_noise, pair_seed
 
@@ -231,6 +232,41 @@ def test_latents_stay_valid_for_a_vae_with_the_same_encoder(world, tmp_path):
     changed = save_checkpoint(tmp_path / "vae_enc", vae)
     with pytest.raises(ValueError, match="stale latents"):
         FlowExamples([world["grasp"]], [lat], vae_fingerprint(changed), "finetune", 16, 32)
+
+
+def test_latents_encoded_in_the_loader_are_the_sidecars(world, tmp_path):
+    # data.encode_in_loader: each example encodes its own grids, and gets what the sidecar holds
+    vae, vae_id = load_checkpoint(world["vae"], expected_kind="structure_vae")[0], \
+        vae_fingerprint(world["vae"])
+    side = FlowExamples([world["grasp"]], [world["base"] / "grasp_lat"], vae_id, "finetune",
+                        16, 32)
+    live = FlowExamples([world["grasp"]], [], vae_id, "finetune", 16, 32,
+                        encoder=SampleEncoder(vae))
+    assert live.latents is None
+    for j in range(len(side)):
+        a, b = side[j], live[j]
+        assert set(a) == set(b)
+        for k in ("x0", "hand_latent"):  # float16 both; only the encoder's batch differs
+            torch.testing.assert_close(b[k], a[k], rtol=2e-3, atol=2e-3)
+            assert (b[k] == a[k]).float().mean() > 0.9
+        torch.testing.assert_close(b["touch"], a["touch"])
+    pre = FlowExamples([world["pre"]], [], vae_id, "pretrain", 16, 32, encoder=SampleEncoder(vae))
+    assert pre[0]["x0"].shape == (8, 4, 4, 4)  # object-only samples: no hand latent needed
+    with pytest.raises(ValueError, match="not both"):
+        FlowExamples([world["grasp"]], [world["base"] / "grasp_lat"], vae_id, "finetune", 16, 32,
+                     encoder=SampleEncoder(vae))
+    # a run that encodes in its loader worker trains on the same examples as one that reads
+    # the sidecar: the same losses step by step, and it needs no sidecar on disk
+    loader = ["data.encode_in_loader=true", "data.train_latents=[]", "data.val_latents=[]",
+              "data.workers=1"]
+    a = main(_cfg(world, tmp_path, "finetune", f"out={tmp_path / 'sidecar'}", "data.workers=1"))
+    b = main(_cfg(world, tmp_path, "finetune", f"out={tmp_path / 'loader'}", *loader))
+    assert b["step"] == a["step"] == 3
+    assert b["train"] == pytest.approx(a["train"], rel=1e-2, abs=1e-4)
+    assert b["val"] == pytest.approx(a["val"], rel=1e-2, abs=1e-4)
+    with pytest.raises(ValueError, match="leave data"):
+        _cfg(world, tmp_path, "finetune", "data.encode_in_loader=true")
+    assert _cfg(world, tmp_path, "finetune", *loader).data.pairs() == []
 
 
 # ---------------------------------------------------------------------------- examples
