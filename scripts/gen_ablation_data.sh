@@ -20,7 +20,7 @@ G="nice -n 8 physgen data generate --kind grasp --compact --workers 1"
 KIT="--mesh-folder ../shared/meshes/kit"
 CDB="--mesh-folder ../shared/meshes/contactdb"
 TRAIN="--grasps-per-object 8 --views 6 --seed 0"
-VAL="--grasps-per-object 2 --views 4 --seed 1"
+VALSET="--grasps-per-object 2 --views 4 --seed 1"  # not VAL: that is the switch below
 log() { echo "[gen_ablation_data $1 $(date +%H:%M:%S)] $2"; }
 encode() {  # the latents of the sets named (training and validation alike), with the VAE of
   # the ablation's config; ~25 s a shard on one core, so each half encodes its own sets
@@ -44,7 +44,7 @@ case "${1:?A or B}" in
       --objects 24 --grasps-per-object 2 --views 24 --seed 0 --workers 1
     if validation; then
       log A "grasp_val and its latents"
-      $G --split test --out datasets/grasp_val --objects 12 $VAL
+      $G --split test --out datasets/grasp_val --objects 12 $VALSET
       encode grasp_val
     fi
     ;;
@@ -57,9 +57,9 @@ case "${1:?A or B}" in
     encode grasp_train_kit_s6 grasp_train_contactdb_s6
     if validation; then
       log B "grasp_val_kit and its latents, grasp_val_contactdb (item 4's yardsticks)"
-      $G --out datasets/grasp_val_kit --objects 13 $VAL $KIT --mesh-split val
+      $G --out datasets/grasp_val_kit --objects 13 $VALSET $KIT --mesh-split val
       encode grasp_val_kit
-      $G --out datasets/grasp_val_contactdb --objects 4 $VAL $CDB --mesh-split val
+      $G --out datasets/grasp_val_contactdb --objects 4 $VALSET $CDB --mesh-split val
     fi
     ;;
   *) echo "usage: $0 A|B" >&2; exit 2 ;;
