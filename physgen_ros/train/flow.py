@@ -231,6 +231,11 @@ def _start_update(cfg: FlowTrainConfig) -> int:
     return int(load_train_state(path)["step"]) if cfg.resume and path.is_file() else 0
 
 
+def _loader_encoder(cfg: FlowTrainConfig, vae: StructureVAE) -> SampleEncoder | None:
+    """The examples' encoder when ``data.encode_in_loader`` (no sidecar), else None."""
+    return SampleEncoder(vae, cfg.precision) if cfg.data.encode_in_loader else None
+
+
 def train_flow(cfg: FlowTrainConfig, dist_info: DistInfo) -> tuple[FitResult, dict]:
     """Steps 1–5 of :func:`main`, for callers that want the trained modules back."""
     # 1. Seeds, before anything draws (every rank builds the same initial weights).
@@ -243,7 +248,7 @@ def train_flow(cfg: FlowTrainConfig, dist_info: DistInfo) -> tuple[FitResult, di
     if not cfg.data.train:
         raise ValueError("data.train: give at least one dataset folder")
     need_hand_sdf = cfg.physics and cfg.loss.hand_sdf == "stored"
-    encoder = SampleEncoder(vae, cfg.precision) if cfg.data.encode_in_loader else None
+    encoder = _loader_encoder(cfg, vae)
 
     def examples(roots: Sequence[str], latents: Sequence[str],
                  pairs: Sequence[str] = (), max_views: int = 1) -> FlowExamples:
@@ -310,7 +315,7 @@ def validate_checkpoint(cfg: FlowTrainConfig, flow: str | Path) -> dict:
         cfg.data.val, cfg.data.val_latents, vae_id, cfg.stage, vae.cfg.resolution,
         model.cfg.image.canvas, cfg.physics and cfg.loss.hand_sdf == "stored",
         cfg.pretrain_masks, model.cfg.lifted, model.cfg.lifted_depth_prior,
-        encoder=SampleEncoder(vae, cfg.precision) if cfg.data.encode_in_loader else None,
+        encoder=_loader_encoder(cfg, vae),
     )
     objective = FlowObjective(model.to(device), vae, cfg.loss, cfg.physics, 0, cfg.precision)
     terms = evaluate(objective, val_set, cfg.data, cfg.seed, DistInfo(device=device))

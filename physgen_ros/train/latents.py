@@ -193,9 +193,12 @@ def _to_resolution(grids: np.ndarray, resolution: int, where: str) -> torch.Tens
 
 
 @torch.no_grad()
-def _encode(
+def encode_grids(
     vae: StructureVAE, grids: list[np.ndarray], batch_size: int, where: str, precision: str = "fp32"
 ) -> list[np.ndarray]:
+    """Posterior means of ``grids`` (stored ``(r, r, r)`` SDFs, pooled to the VAE's resolution),
+    ``batch_size`` at a time, as float16 ``(C, R/4, R/4, R/4)`` arrays: what a sidecar stores
+    and what the loader encodes (``train/loader_latents.py``)."""
     device = next(vae.parameters()).device
     out: list[np.ndarray] = []
     for i in range(0, len(grids), batch_size):
@@ -283,7 +286,8 @@ def encode_latents(
                     continue
                 grids = [decode_array(stored[f"{i}/{key}"], npz[stored[f"{i}/{key}"]])[1]
                          for i in have]
-                codes = _encode(vae, grids, batch_size, f"{source} shard {shard} {key}", precision)
+                where = f"{source} shard {shard} {key}"
+                codes = encode_grids(vae, grids, batch_size, where, precision)
                 for i, z in zip(have, codes, strict=True):
                     latents[i][name] = z
         if any("object_latent" not in lat for lat in latents):

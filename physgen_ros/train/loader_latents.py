@@ -11,8 +11,8 @@ training sets, before the first step.
 
 The latents are the ones the sidecar stores: the posterior mean of the frozen VAE's encoder
 on the stored grids average-pooled to its resolution, in the precision the flow training
-resolves, rounded to the sidecar's float16 (``latents._encode``, the same function). Only the
-batch differs (a sample's object and hand grids together, not 8 samples), which can move a
+resolves, rounded to the sidecar's float16 (``latents.encode_grids``, the same function).
+Only the batch differs (a sample's object and hand grids together, not 8 samples), which can move a
 value by float rounding before the float16 rounding; that is below the differences between
 two CPUs encoding the same sidecar.
 """
@@ -26,7 +26,7 @@ import numpy as np
 
 from physgen_ros.models.precision import resolve_precision
 from physgen_ros.models.vae import StructureVAE
-from physgen_ros.train.latents import LATENT_KEYS, _encode
+from physgen_ros.train.latents import LATENT_KEYS, encode_grids
 
 
 class SampleEncoder:
@@ -46,5 +46,5 @@ class SampleEncoder:
         if "object_sdf" not in keys:
             raise ValueError(f"{where}: no object_sdf to encode")
         grids = [np.asarray(arrays[k]) for k in keys]
-        latents = _encode(self.vae, grids, len(grids), where, self.precision)
+        latents = encode_grids(self.vae, grids, len(grids), where, self.precision)
         return {LATENT_KEYS[k]: z for k, z in zip(keys, latents, strict=True)}
