@@ -2,8 +2,8 @@
 # docs/results/ablation/paired.md from an evaluation folder of config/eval_ablation.yaml:
 # every pair issue 29's table reads (the trained variants' order vision_only → no_touch →
 # full, each against the baseline and their start, the inference-time drops of the shipped
-# model), each only where both methods have records, then the no-touch → full steps by the
-# taxels in contact (scripts/paired_by_contacts.py).
+# model), each only where both methods have records, then the vision-only → no-touch → full
+# steps by the taxels in contact (scripts/paired_by_contacts.py).
 #   scripts/ablation_paired.sh runs/eval_ablation > docs/results/ablation/paired.md
 set -eu
 cd "$(dirname "$0")/.." && source .venv/bin/activate
@@ -25,7 +25,7 @@ for p in "${pairs[@]}"; do
     echo "    physgen compare $R:$1 $R:$2"
   fi
 done
-for p in "ours_no_touch ours" "no_touch full"; do
+for p in "ours_no_touch ours" "vision_only no_touch" "no_touch full"; do
   set -- $p
   if has "$1" && has "$2"; then
     echo "    python scripts/paired_by_contacts.py $R:$1 $R:$2"
@@ -36,7 +36,7 @@ for p in "${pairs[@]}"; do
   set -- $p
   if has "$1" && has "$2"; then physgen compare "$R:$1" "$R:$2"; echo; fi
 done
-for p in "ours_no_touch ours" "no_touch full"; do
+for p in "ours_no_touch ours" "vision_only no_touch" "no_touch full"; do
   set -- $p
   if has "$1" && has "$2"; then python scripts/paired_by_contacts.py "$R:$1" "$R:$2"; echo; fi
 done
