@@ -169,7 +169,7 @@ def trained_without(reconstructor: Any) -> tuple[str, ...]:
     hand = reconstructor.flow.cfg.hand
     if not hand.enabled:
         return ("hand", "touch")
-    return ("touch",) if hand.touch == "none" else ()
+    return () if hand.reads_touch else ("touch",)
 
 
 def load_variants(

@@ -56,6 +56,13 @@ class HandTouchConfig:
         if self.distance_scale <= 0:
             raise ValueError(f"distance_scale must be positive, got {self.distance_scale}")
 
+    @property
+    def reads_touch(self) -> bool:
+        """Whether a model of this config reads touch at all (a stream with a touch encoder):
+        a model that does not must see contacts through no other input either (the lifted
+        depth prior is then anchored at the fingertips, in training as at inference)."""
+        return self.enabled and self.touch != "none"
+
     def to_dict(self) -> dict:
         return asdict(self)
 

@@ -266,6 +266,7 @@ def train_flow(cfg: FlowTrainConfig, dist_info: DistInfo) -> tuple[FitResult, di
             pairs,
             max_views,
             encoder,
+            touch=model.cfg.hand.reads_touch,  # no contact in any input of a no-touch model
         )
 
     # reflow pairs (train/reflow.py) replace the training targets only: validation stays the
@@ -315,7 +316,7 @@ def validate_checkpoint(cfg: FlowTrainConfig, flow: str | Path) -> dict:
         cfg.data.val, cfg.data.val_latents, vae_id, cfg.stage, vae.cfg.resolution,
         model.cfg.image.canvas, cfg.physics and cfg.loss.hand_sdf == "stored",
         cfg.pretrain_masks, model.cfg.lifted, model.cfg.lifted_depth_prior,
-        encoder=_loader_encoder(cfg, vae),
+        encoder=_loader_encoder(cfg, vae), touch=model.cfg.hand.reads_touch,
     )
     objective = FlowObjective(model.to(device), vae, cfg.loss, cfg.physics, 0, cfg.precision)
     terms = evaluate(objective, val_set, cfg.data, cfg.seed, DistInfo(device=device))

@@ -54,7 +54,7 @@ class FlowExamples(Dataset):
     ``lifted=True`` (both stages) ``lifted`` ``(4, R, R, R)``, the lifted mask evidence of the
     sample's raw masks, intrinsics and placement (``physgen_ros.geometry.lifted``, the function the
     live path calls); ``(5, R, R, R)`` with ``lifted_depth_prior`` (the depth prior around
-    the sample's contacts, else its fingertips).
+    the sample's contacts, else its fingertips; its fingertips always with ``touch=False``).
 
     Parameters
     ----------
@@ -77,6 +77,13 @@ class FlowExamples(Dataset):
     encoder : SampleEncoder, optional
         Encode each example's latents from its stored grids
         (:class:`~physgen_ros.train.loader_latents.SampleEncoder`) instead of reading a sidecar.
+    touch : bool
+        Whether the model reads touch (``HandTouchConfig.reads_touch``). False (the no-touch
+        and vision-only ablations): no contact reaches any input, the lifted depth prior
+        included, which is then anchored at the fingertips as the live path anchors it with
+        no tactile source. The ``touch`` tensor is still returned: such a model ignores it,
+        and the training's contact term L_C is a loss, not an input (one recipe for all
+        variants).
     """
 
     def __init__(
@@ -94,6 +101,7 @@ class FlowExamples(Dataset):
         pair_roots: Sequence[str | Path] = (),
         max_views: int = 1,
         encoder: Callable[[dict, str], dict] | None = None,
+        touch: bool = True,
     ) -> None:
         if not roots:
             raise ValueError("no dataset folders given")
@@ -105,7 +113,7 @@ class FlowExamples(Dataset):
             raise ValueError(f"stage must be one of {STAGES}, got {stage!r}")
         self.stage, self.resolution, self.canvas = stage, int(resolution), int(canvas)
         self.with_hand_sdf, self.masks, self.lifted = bool(hand_sdf), bool(masks), bool(lifted)
-        self.depth_prior = bool(lifted_depth_prior)
+        self.depth_prior, self.touch_inputs = bool(lifted_depth_prior), bool(touch)
         if max_views < 1:
             raise ValueError(f"max_views must be ≥ 1, got {max_views}")
         self.max_views = int(max_views)
@@ -181,7 +189,8 @@ class FlowExamples(Dataset):
         others = [self.sets[d][k] for k in frames] if self.lifted else []
         if self.lifted:
             out["lifted"] = torch.from_numpy(
-                sample_lifted_evidence(arrays, meta, placement, self.depth_prior, others))
+                sample_lifted_evidence(arrays, meta, placement, self.depth_prior, others,
+                                       with_contacts=self.touch_inputs))
         if self.stage == "finetune":
             if "hand_latent" not in lat:
                 raise ValueError(f"{where}: no hand latent (a grasp sample without hand_sdf?)")
@@ -195,26 +204,31 @@ class FlowExamples(Dataset):
 
 def sample_lifted_evidence(
     arrays: dict[str, np.ndarray], meta: dict, placement: GridPlacement, depth_prior: bool = False,
-    others: Sequence[tuple[dict, dict]] = (),
+    others: Sequence[tuple[dict, dict]] = (), with_contacts: bool = True,
 ) -> np.ndarray:
     """The lifted evidence of a stored sample (raw masks, intrinsics; ``placement`` at the
     resolution wanted): the same :func:`~physgen_ros.geometry.fused.fused_lifted_evidence`
     call as the live path's, fusing ``others`` (stored views of the same grasp) through the
     hand root. ``depth_prior``: with the fifth channel, anchored as the live path anchors it
-    (the contacts, else the fingertips of the stored joints and ``camera_T_root``)."""
+    (the contacts, else the fingertips of the stored joints and ``camera_T_root``).
+    ``with_contacts=False``: as if the views had no tactile source (the live path's
+    ``drop=("touch",)``), for a model that does not read touch."""
     anchor = None
     ref_pose = np.asarray(meta["camera_T_root"]) if others else None
+
+    def contacts_of(a: dict) -> np.ndarray | None:
+        return a.get("contact_points") if with_contacts else None
+
     frames = [FrameEvidence(arrays["object_mask"], arrays.get("hand_mask"),
-                            Intrinsics(**meta["intrinsics"]), None,
-                            arrays.get("contact_points"))]
+                            Intrinsics(**meta["intrinsics"]), None, contacts_of(arrays))]
     frames += [FrameEvidence(a["object_mask"], a.get("hand_mask"), Intrinsics(**m["intrinsics"]),
-                             relative_pose(ref_pose, m["camera_T_root"]), a.get("contact_points"))
+                             relative_pose(ref_pose, m["camera_T_root"]), contacts_of(a))
                for a, m in others]
     if depth_prior:
-        contacts = fused_contacts(frames) if others else arrays.get("contact_points")
+        contacts = fused_contacts(frames) if others else contacts_of(arrays)
         tips = None
         if contacts is None or not len(contacts):
-            tips = _fingertips(meta)
+            tips = stored_fingertips(meta)
         anchor = depth_anchor(contacts, tips)
     return fused_lifted_evidence(frames, placement, anchor)
 
@@ -222,7 +236,7 @@ def sample_lifted_evidence(
 _HANDS: dict[str, Any] = {}
 
 
-def _fingertips(meta: dict) -> np.ndarray:
+def stored_fingertips(meta: dict) -> np.ndarray:
     """Camera-frame fingertips of a stored grasp sample (its hand's FK, cached per name)."""
     from physgen_ros.hand.model import HandModel
 

@@ -225,7 +225,8 @@ def pairs_main(
                                 flow.cfg.image.canvas, hand_sdf=False, masks=True,
                                 lifted=flow.cfg.lifted,
                                 lifted_depth_prior=flow.cfg.lifted_depth_prior,
-                                max_views=cfg.data.max_views)
+                                max_views=cfg.data.max_views,
+                                touch=flow.cfg.hand.reads_touch)
         results.append(make_pairs(examples, out, flow, teacher, vae_id, sampler,
                                   views_per_shard, batch_size, part=part))
     return results

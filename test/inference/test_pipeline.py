@@ -250,6 +250,12 @@ def test_lifted_models_get_the_data_engines_lifted_evidence(setup):
     engine5 = sample_lifted_evidence(arrays, meta, r5.placement, depth_prior=True)
     np.testing.assert_array_equal(r5.lifted, engine5.astype(np.uint8))
     assert 0 < r5.lifted[4].sum() < r5.lifted[4].size
+    # without a tactile source, anchored at the fingertips both ways (what a variant trained
+    # without touch is trained on: train.flow_data's touch=False)
+    blind = prior_rec.reconstruct(obs, drop=("touch",))
+    engine_blind = sample_lifted_evidence(arrays, meta, blind.placement, depth_prior=True,
+                                          with_contacts=False)
+    np.testing.assert_array_equal(blind.lifted, engine_blind.astype(np.uint8))
 
 
 def test_dropped_inputs_never_reach_the_model(setup):

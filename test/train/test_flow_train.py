@@ -11,6 +11,7 @@ from physgen_ros.data.storage import ShardedDataset, shard_paths, write_shard
 from physgen_ros.geometry.camera import Intrinsics
 from physgen_ros.geometry.grid import GridPlacement
 from physgen_ros.geometry.lifted import lifted_evidence
+from physgen_ros.hand.model import HandModel
 from physgen_ros.inference.sampler import sample
 from physgen_ros.inference.sampler_config import GuidanceConfig, SamplerConfig
 from physgen_ros.models.checkpoint import load_checkpoint, save_checkpoint
@@ -44,9 +45,10 @@ PLACEMENT = GridPlacement(center=(0.0, 0.0, 0.4), half_extent=0.1)
 INTRINSICS = Intrinsics.from_fov(80, 60, 60.0)  # the raw render's camera (lifted evidence)
 
 
-def _write_dataset(root, shapes, kind, n, seed, per_shard=2):
+def _write_dataset(root, shapes, kind, n, seed, per_shard=2, joints=None):
     """``n`` samples of ``kind`` in shards of ``per_shard``: a sphere object; for grasps a box
-    "hand" through its +x side and 3 contacts on the sphere surface."""
+    "hand" through its +x side and 3 contacts on the sphere surface (and ``joints``, the
+    stored joint angles, where given)."""
     sphere_sdf, box_sdf = shapes
     rng = np.random.default_rng(seed)
     samples = []
@@ -81,6 +83,8 @@ def _write_dataset(root, shapes, kind, n, seed, per_shard=2):
             pose[:3, 3] = (0.0, 0.0, 0.4)
             meta.update(object={"instance_id": f"sphere-{i // per_shard}"}, grasp_index=0,
                         camera_T_root=pose.tolist())
+            if joints is not None:
+                meta["joints"] = dict(joints)
         samples.append((arrays, meta))
     for s in range(0, n, per_shard):
         write_shard(root, s // per_shard, samples[s : s + per_shard])
@@ -105,16 +109,18 @@ def world(tmp_path_factory, shapes):
     base = tmp_path_factory.mktemp("flow")
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
+    hand = HandModel.from_description("icub_left_hand_mk3")
+    joints = dict(zip(hand.joint_names, ((hand.lower + hand.upper) / 2).tolist()))
     folders = {
         "pre": _write_dataset(base / "pre", shapes, "pretrain", 4, 0),
-        "grasp": _write_dataset(base / "grasp", shapes, "grasp", 4, 1),
-        "grasp_val": _write_dataset(base / "grasp_val", shapes, "grasp", 2, 2),
+        "grasp": _write_dataset(base / "grasp", shapes, "grasp", 4, 1, joints=joints),
+        "grasp_val": _write_dataset(base / "grasp_val", shapes, "grasp", 2, 2, joints=joints),
     }
     vae_dir = save_checkpoint(base / "vae", _tiny_vae(0))
     for name, folder in folders.items():
         encode_latents(folder, base / f"{name}_lat", vae_dir, batch_size=3, progress=False)
     torch.set_num_threads(threads)
-    return {"base": base, "vae": vae_dir, **folders}
+    return {"base": base, "vae": vae_dir, "hand": hand, **folders}
 
 
 def _cfg(world, tmp_path, stage, *overrides):
@@ -663,3 +669,45 @@ def test_pairs_of_fused_views_record_their_frames_and_the_student_fuses_the_same
                                batch["hand_latent"], batch["touch"], batch["lifted"])
         torch.testing.assert_close(item["x0"], teacher_latents(flow, cond, batch["eps"],
                                                                SAMPLER)[0], rtol=1e-3, atol=2e-3)
+
+
+def test_a_model_that_reads_no_touch_gets_its_depth_prior_at_the_fingertips(world):
+    # issue 29: no contact reaches a no-touch model through the lifted depth prior either;
+    # its anchor is the fingertips, as the live path's with no tactile source
+    hand, vae_id = world["hand"], vae_fingerprint(world["vae"])
+    seeing, blind = (FlowExamples([world["grasp"]], [world["base"] / "grasp_lat"], vae_id,
+                                  "finetune", 16, 32, lifted=True, lifted_depth_prior=True,
+                                  touch=t)[1]
+                     for t in (True, False))
+    arrays, meta = ShardedDataset(world["grasp"])[1]
+    placement = GridPlacement.from_dict({**meta["placement"], "resolution": 16})
+    tips = hand.fingertip_positions(meta["joints"], np.asarray(meta["camera_T_root"])).numpy()
+    contacts = arrays["contact_points"]
+    assert abs(tips[:, 2].mean() - contacts[:, 2].mean()) > 0.01  # the two anchors differ
+    for item, anchor in ((seeing, contacts), (blind, tips)):
+        want = lifted_evidence(arrays["object_mask"], arrays["hand_mask"], INTRINSICS,
+                               placement, anchor)
+        torch.testing.assert_close(item["lifted"], torch.from_numpy(want))
+    torch.testing.assert_close(blind["lifted"][:4], seeing["lifted"][:4])
+    assert not torch.equal(blind["lifted"][4], seeing["lifted"][4])
+    torch.testing.assert_close(blind["touch"], seeing["touch"])  # the loss L_C still has them
+
+
+@pytest.mark.parametrize("ablation, reads_touch", [("full", True), ("no_touch", False),
+                                                   ("vision_only", False)])
+def test_a_model_that_reads_no_touch_trains_on_examples_without_contacts(
+        world, tmp_path, monkeypatch, ablation, reads_touch):
+    # issue 29: a variant trained without touch must not see contacts through another input
+    # (the lifted depth prior's anchor); train and validation examples alike
+    import physgen_ros.train.flow as flow_module
+
+    seen, real = [], flow_module.FlowExamples
+
+    def spy(*args, **kwargs):
+        seen.append(kwargs["touch"])
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(flow_module, "FlowExamples", spy)
+    main(_cfg(world, tmp_path, "finetune", f"ablation={ablation}", "model.lifted=true",
+              "model.lifted_depth_prior=true", "schedule.steps=1"))
+    assert seen == [reads_touch, reads_touch]
