@@ -6,7 +6,11 @@ next scored view's: a wrong hand at the same pose budget), and with no hand stre
 (``hand_latent=None``). A model that learned to read the hand loses more with the wrong
 hand than the eval's per-view differences; one that did not is the same function as its
 vision-only sibling. Also the velocity gap between two folders' models on the same inputs
-(the first folder against each other), relative to the first's velocity.
+(the first folder against each other), relative to the first's velocity. Each model gets the
+lifted evidence of what it reads (``FlowExamples(touch=...)``: a model without touch its depth
+prior at the fingertips); ``--contact-anchor-all`` anchors every model's at the contacts, as
+the variants trained before that fix were (how ``docs/results/ablation/hand_stream_study.md``
+was made).
 
     python scripts/hand_stream_study.py datasets/grasp_test docs/results/ablation/records.json \
         runs/stage_a_ablation_vision_only runs/stage_a_ablation_no_touch physgen_ros/weights/stage_a
@@ -55,30 +59,36 @@ def main() -> None:
     ap.add_argument("folders", nargs="+", help="Stage A folders (flow/ and vae/ inside)")
     ap.add_argument("--method", default="ours", help="whose scored views to use")
     ap.add_argument("--limit", type=int, default=40)
+    ap.add_argument("--contact-anchor-all", action="store_true",
+                    help="every model's depth prior at the contacts (the pre-fix variants)")
     args = ap.parse_args()
     torch.manual_seed(0)
     models = {f: load_checkpoint(Path(f) / "flow", expected_kind="flow_transformer")[0].eval()
               for f in args.folders}
     vae = load_checkpoint(Path(args.folders[0]) / "vae", expected_kind="structure_vae")[0]
     first = models[args.folders[0]]
-    examples = FlowExamples(
-        [args.data], [], {}, "finetune", vae.cfg.resolution, first.cfg.image.canvas,
-        hand_sdf=False, lifted=True, lifted_depth_prior=True,
-        encoder=SampleEncoder(vae, "fp32"))
+    encoder = SampleEncoder(vae, "fp32")
     samples = scored_samples(args.records, args.method)[: args.limit]
-    exs = [examples.example(0, i) for i in samples]
+    exs = {}  # reads touch → the examples
+    for touch in (True, False):
+        examples = FlowExamples(
+            [args.data], [], {}, "finetune", vae.cfg.resolution, first.cfg.image.canvas,
+            hand_sdf=False, lifted=True, lifted_depth_prior=True, encoder=encoder, touch=touch)
+        exs[touch] = [examples.example(0, i) for i in samples]
     g = torch.Generator().manual_seed(1)
-    eps = [torch.randn(exs[0]["x0"].shape, generator=g) for _ in exs]
+    eps = [torch.randn(exs[True][0]["x0"].shape, generator=g) for _ in samples]
     out = {f: {"own": [], "other": [], "none": [], "gap": []} for f in args.folders}
     with torch.no_grad():
-        for k, ex in enumerate(exs):
-            other = exs[(k + 1) % len(exs)]
-            target = velocity_target(ex["x0"], eps[k])[None]
+        for k in range(len(samples)):
+            x0 = exs[True][k]["x0"]
+            target = velocity_target(x0, eps[k])[None]
             for t in TIMES:
-                x_t = interpolate(ex["x0"], eps[k], t)[None]
+                x_t = interpolate(x0, eps[k], t)[None]
                 tt = torch.full((1,), t)
                 ref = None
                 for f, m in models.items():
+                    mine = exs[args.contact_anchor_all or m.cfg.hand.reads_touch]
+                    ex, other = mine[k], mine[(k + 1) % len(mine)]
                     if m.lifted_encoder is not None and m.cfg.lifted_in_channels != 5:
                         raise ValueError(f"{f}: the study feeds 5-channel lifted evidence")
                     v = {name: m(x_t, tt, condition(m, ex, hand))
@@ -88,8 +98,8 @@ def main() -> None:
                     if ref is None:
                         ref = v["own"]
                     out[f]["gap"].append(float((v["own"] - ref).norm() / ref.norm()))
-    n = len(exs) * len(TIMES)
-    print(f"{len(exs)} views of {args.data} ({args.method}'s scored views), t in {TIMES}: "
+    n = len(samples) * len(TIMES)
+    print(f"{len(samples)} views of {args.data} ({args.method}'s scored views), t in {TIMES}: "
           f"flow-matching loss (mean over {n}) with the view's own hand and touch, another "
           "view's, none; velocity gap to the first folder's model\n")
     print("| model | own hand | another view's | no hand stream | other − own (± 95 %) | "

@@ -110,7 +110,7 @@ def world(tmp_path_factory, shapes):
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     hand = HandModel.from_description("icub_left_hand_mk3")
-    joints = dict(zip(hand.joint_names, ((hand.lower + hand.upper) / 2).tolist()))
+    joints = dict(zip(hand.joint_names, ((hand.lower + hand.upper) / 2).tolist(), strict=True))
     folders = {
         "pre": _write_dataset(base / "pre", shapes, "pretrain", 4, 0),
         "grasp": _write_dataset(base / "grasp", shapes, "grasp", 4, 1, joints=joints),
