@@ -21,6 +21,11 @@ variants:
   full: runs/stage_a_ablation_full
   no_touch: runs/stage_a_ablation_no_touch
   vision_only: runs/stage_a_ablation_vision_only
+  # the two trained (2026-12-22/25) before the no-touch data path stopped anchoring the
+  # lifted depth prior at the contacts (train/flow_data.py touch=False): kept beside the
+  # retrained ones, tabled from their records (docs/results/ablation/) without their weights
+  no_touch_contact_anchor: runs/stage_a_ablation_no_touch_contact_anchor
+  vision_only_contact_anchor: runs/stage_a_ablation_vision_only_contact_anchor
   paper: runs/stage_a_ablation_paper
   # the 0.9.1 teacher shipped with the same sampler: scripts/teacher_flow.sh, then
   #   physgen train ship --vae physgen_ros/weights/stage_a/vae --flow runs/teacher_flow \
