@@ -69,25 +69,27 @@ def main() -> None:
     first = models[args.folders[0]]
     encoder = SampleEncoder(vae, "fp32")
     samples = scored_samples(args.records, args.method)[: args.limit]
-    exs = {}  # reads touch → the examples
-    for touch in (True, False):
+    reads = {f: args.contact_anchor_all or m.cfg.hand.reads_touch for f, m in models.items()}
+    exs = {}  # reads touch → the examples (only the settings some model needs)
+    for touch in set(reads.values()):
         examples = FlowExamples(
             [args.data], [], {}, "finetune", vae.cfg.resolution, first.cfg.image.canvas,
             hand_sdf=False, lifted=True, lifted_depth_prior=True, encoder=encoder, touch=touch)
         exs[touch] = [examples.example(0, i) for i in samples]
     g = torch.Generator().manual_seed(1)
-    eps = [torch.randn(exs[True][0]["x0"].shape, generator=g) for _ in samples]
+    any_ex = next(iter(exs.values()))  # the latents do not depend on touch
+    eps = [torch.randn(any_ex[0]["x0"].shape, generator=g) for _ in samples]
     out = {f: {"own": [], "other": [], "none": [], "gap": []} for f in args.folders}
     with torch.no_grad():
         for k in range(len(samples)):
-            x0 = exs[True][k]["x0"]
+            x0 = any_ex[k]["x0"]
             target = velocity_target(x0, eps[k])[None]
             for t in TIMES:
                 x_t = interpolate(x0, eps[k], t)[None]
                 tt = torch.full((1,), t)
                 ref = None
                 for f, m in models.items():
-                    mine = exs[args.contact_anchor_all or m.cfg.hand.reads_touch]
+                    mine = exs[reads[f]]
                     ex, other = mine[k], mine[(k + 1) % len(mine)]
                     if m.lifted_encoder is not None and m.cfg.lifted_in_channels != 5:
                         raise ValueError(f"{f}: the study feeds 5-channel lifted evidence")
